@@ -1,0 +1,322 @@
+"""The system description file (TOML), validated once at the edge.
+
+::
+
+    [run]          dt, t_end, tol
+    [coordinator]  lambda, n, eps0, fd_step, zquery, jacobian, s_limit
+    [[subsystem]]  name, source, [subsystem.parameters], [subsystem.inputs]
+    [[boundary]]   name, initial
+    [[constraint]] name, b0, outputs = {"A.y" = 1.0, ...}, boundary = {z = 1.0, ...}
+
+An input is fed by a boundary variable (``u = "z"``), by another subsystem's output (``u = "B.y"``) or by
+an affine combination (``u = { from = ["z", "B.y"], gain = [1.0, -2.0], offset = 0.5 }``).
+
+``--set TABLE.KEY=VALUE`` overrides any value before validation; entries of the array tables are chosen
+by name: ``--set subsystem.A.parameters.fct=atan``, ``--set boundary.z.initial=10``. Unknown keys are
+errors. :func:`load_system` raises one :class:`ConfigError` listing every problem it found.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from .errors import ConfigError
+
+__all__ = [
+    "RunSettings",
+    "CoordinatorSettings",
+    "InputLink",
+    "SubsystemSpec",
+    "BoundarySpec",
+    "ConstraintSpec",
+    "SystemConfig",
+    "SystemFile",
+    "load_system",
+    "parse_system",
+    "apply_overrides",
+]
+
+Name = Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_-]{0,63}$",
+                            description="letters, digits, '_' and '-', starting with a letter or '_'")]
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+
+
+class _Table(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+
+
+class RunSettings(_Table):
+    """``[run]``: the macro time grid."""
+
+    dt: Positive = Field(description="macro step, s")
+    t_end: Positive = Field(description="end time, s (a multiple of dt)")
+    tol: Positive = Field(1e-2, description="|s| and |g| below this on the second half count as converged")
+
+    @property
+    def steps(self) -> int:
+        return round(self.t_end / self.dt)
+
+
+class CoordinatorSettings(_Table):
+    """``[coordinator]``: the sliding-mode control law."""
+
+    lam: Positive = Field(0.5, alias="lambda", description="sliding-surface time constant lambda, s")
+    n: int = Field(1, ge=1, le=100_000, description="fast iterations per step (1: single-rate)")
+    eps0: Positive = Field(1.0, description="saturation threshold on each z update")
+    fd_step: float = Field(1e-6, gt=0, lt=1, description="relative central-difference step for J")
+    zquery: Literal["exact"] = Field("exact", description="how the coordinator queries y^(q) at trial z")
+    jacobian: Literal["auto", "fd"] = Field(
+        "auto", description="auto: analytic dy^(q)/du where a subsystem offers it; fd: always differences")
+    s_limit: Positive = Field(1e6, description="|s| above this stops the run as diverged")
+
+
+class InputLink(_Table):
+    """An input fed by an affine combination: offset + sum(gain_k * source_k)."""
+
+    from_: str | list[str] = Field(alias="from", description="boundary variable 'z' or output 'B.y'")
+    gain: Finite | list[Finite] = 1.0
+    offset: Finite = 0.0
+
+    def terms(self) -> list[tuple[str, float]]:
+        sources = [self.from_] if isinstance(self.from_, str) else list(self.from_)
+        gains = [self.gain] * len(sources) if isinstance(self.gain, float | int) else list(self.gain)
+        return list(zip(sources, (float(g) for g in gains)))
+
+
+class SubsystemSpec(_Table):
+    """``[[subsystem]]``: where a subsystem comes from, its parameters and what feeds its inputs."""
+
+    name: Name
+    source: str = Field(description="'path/to/file.py:Class' (relative to this file) or 'module:Class'")
+    parameters: dict[str, Any] = Field(default_factory=dict)
+    inputs: dict[str, str | InputLink] = Field(default_factory=dict)
+
+    def links(self) -> dict[str, InputLink]:
+        return {k: (InputLink(**{"from": v}) if isinstance(v, str) else v) for k, v in self.inputs.items()}
+
+
+class BoundarySpec(_Table):
+    """``[[boundary]]``: a boundary variable owned by the coordinator, and its initial value."""
+
+    name: Name
+    initial: Finite = 0.0
+    unit: str = ""
+
+
+class ConstraintSpec(_Table):
+    """``[[constraint]]``: g = b0 + sum B y + sum C z = 0."""
+
+    name: Name
+    b0: Finite = 0.0
+    outputs: dict[str, Finite] = Field(default_factory=dict, description="{'A.y' = coefficient}")
+    boundary: dict[str, Finite] = Field(default_factory=dict, description="{z = coefficient}")
+
+
+class SystemConfig(_Table):
+    """A whole system file."""
+
+    title: str = ""
+    run: RunSettings
+    coordinator: CoordinatorSettings = CoordinatorSettings()
+    subsystems: list[SubsystemSpec] = Field(alias="subsystem", min_length=1)
+    boundaries: list[BoundarySpec] = Field(default_factory=list, alias="boundary")
+    constraints: list[ConstraintSpec] = Field(default_factory=list, alias="constraint")
+
+    def subsystem(self, name: str) -> SubsystemSpec:
+        return next(s for s in self.subsystems if s.name == name)
+
+
+@dataclass(frozen=True)
+class SystemFile:
+    """A validated system and where it came from (relative ``source`` paths resolve against it)."""
+
+    config: SystemConfig
+    path: Path | None = None
+
+    @property
+    def base_dir(self) -> Path:
+        return self.path.parent if self.path is not None else Path.cwd()
+
+
+# -- loading ------------------------------------------------------------------------------------------
+_ARRAYS = {"subsystem", "boundary", "constraint"}
+_TABLES: dict[str, type[BaseModel]] = {
+    "": SystemConfig, "run": RunSettings, "coordinator": CoordinatorSettings,
+    "subsystem": SubsystemSpec, "boundary": BoundarySpec, "constraint": ConstraintSpec,
+}
+
+
+def load_system(path: str | Path, overrides: Sequence[str] = ()) -> SystemFile:
+    """Read, override and validate a system file.
+
+    Raises
+    ------
+    ConfigError
+        Listing every problem, each naming its field and what to change.
+    """
+    path = Path(path)
+    try:
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(f"system file {path} does not exist") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"not valid TOML: {exc}", source=str(path)) from None
+    return SystemFile(parse_system(raw, overrides, source=str(path)), path.resolve())
+
+
+def parse_system(raw: dict[str, Any], overrides: Sequence[str] = (), source: str | None = None) -> SystemConfig:
+    """Validate an already-parsed system (a dict as from TOML) after applying ``overrides``."""
+    problems = apply_overrides(raw, overrides)
+    if problems:
+        raise ConfigError(problems, source=source)
+    try:
+        config = SystemConfig.model_validate(raw)
+    except ValidationError as exc:
+        raise ConfigError(_explain(exc, raw), source=source) from None
+    problems = cross_check(config)
+    if problems:
+        raise ConfigError(problems, source=source)
+    return config
+
+
+def apply_overrides(raw: dict[str, Any], overrides: Iterable[str]) -> list[str]:
+    """Apply ``TABLE.KEY=VALUE`` strings to ``raw`` in place; return the problems found."""
+    problems = []
+    for item in overrides:
+        key, sep, text = item.partition("=")
+        parts = key.strip().split(".")
+        if not sep or not all(parts) or len(parts) < 2:
+            problems.append(f"--set {item!r}: expected TABLE.KEY=VALUE, e.g. --set run.t_end=100")
+            continue
+        try:
+            value = tomllib.loads(f"v = {text.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text.strip()  # a bare word is a string: --set subsystem.A.parameters.fct=atan
+        node: Any = raw
+        for i, part in enumerate(parts[:-1]):
+            if isinstance(node, list):
+                match = [e for e in node if isinstance(e, dict) and e.get("name") == part]
+                if not match and part.isdigit() and int(part) < len(node):
+                    match = [node[int(part)]]
+                if not match:
+                    names = ", ".join(str(e.get("name")) for e in node if isinstance(e, dict))
+                    problems.append(f"--set {key}: no [[{parts[i - 1]}]] named {part!r} (have: {names})")
+                    break
+                node = match[0]
+            elif isinstance(node, dict):
+                if part not in node:
+                    if part in _ARRAYS and i == 0:
+                        problems.append(f"--set {key}: the file has no [[{part}]] entries")
+                        break
+                    node[part] = {}
+                node = node[part]
+            else:
+                problems.append(f"--set {key}: {'.'.join(parts[:i])} is a value, not a table")
+                break
+        else:
+            if isinstance(node, list) or not isinstance(node, dict):
+                problems.append(f"--set {key}: {'.'.join(parts[:-1])} is not a table")
+            elif isinstance(node.get(parts[-1]), dict | list) and not isinstance(value, dict | list):
+                problems.append(f"--set {key}: {key} is a table; set one of its keys instead")
+            else:
+                node[parts[-1]] = value
+    return problems
+
+
+def _explain(exc: ValidationError, raw: dict[str, Any]) -> list[str]:
+    """Turn pydantic's errors into lines that name the field as the user wrote it."""
+    lines = []
+    for err in exc.errors():
+        loc = list(err["loc"])
+        words: list[str] = []
+        table = ""
+        node: Any = raw
+        for i, part in enumerate(loc):
+            if isinstance(part, int) and isinstance(node, list):
+                entry = node[part] if part < len(node) else {}
+                name = entry.get("name") if isinstance(entry, dict) else None
+                words.append(str(name) if isinstance(name, str) else f"#{part + 1}")
+                node = entry
+                continue
+            if i == 0:
+                table = str(part)
+            words.append(str(part))
+            node = node.get(part) if isinstance(node, dict) else None
+        where = ".".join(words) or "(top level)"
+        kind = err["type"]
+        if kind == "extra_forbidden":
+            model = _TABLES.get(table if len(loc) > 1 else "")
+            allowed = ", ".join(f.alias or n for n, f in model.model_fields.items()) if model else ""
+            lines.append(f"{where}: unknown key" + (f"; allowed here: {allowed}" if allowed else ""))
+        elif kind == "missing":
+            lines.append(f"{where}: required, but missing")
+        else:
+            got = err.get("input")
+            shown = "" if isinstance(got, dict | list) else f" (got {got!r})"
+            lines.append(f"{where}: {err['msg'].lower()}{shown}")
+    return lines
+
+
+def cross_check(config: SystemConfig) -> list[str]:
+    """Problems that involve more than one table: names, references, counts, the time grid."""
+    problems: list[str] = []
+    subs = {s.name for s in config.subsystems}
+    bounds = {b.name for b in config.boundaries}
+    for table, names in (("subsystem", [s.name for s in config.subsystems]),
+                         ("boundary", [b.name for b in config.boundaries]),
+                         ("constraint", [c.name for c in config.constraints])):
+        for n in sorted({n for n in names if names.count(n) > 1}):
+            problems.append(f"{table}.{n}: the name is used by more than one [[{table}]]; rename one")
+
+    def check_output(ref: str, where: str) -> None:
+        sub, dot, port = ref.partition(".")
+        if not dot or not port or "." in port:
+            problems.append(f"{where}: {ref!r} is not SUBSYSTEM.OUTPUT")
+        elif sub not in subs:
+            problems.append(f"{where}: no subsystem named {sub!r} (have: {', '.join(sorted(subs))})")
+
+    for s in config.subsystems:
+        for port, link in s.links().items():
+            where = f"subsystem.{s.name}.inputs.{port}"
+            terms = link.terms()
+            n_from = 1 if isinstance(link.from_, str) else len(link.from_)
+            if len(terms) != n_from:
+                problems.append(f"{where}: 'gain' has {len(terms)} entries for {n_from} sources in 'from'")
+            if n_from == 0:
+                problems.append(f"{where}: 'from' names no source")
+            for src, _ in terms:
+                if "." in src:
+                    check_output(src, where)
+                elif src not in bounds:
+                    problems.append(f"{where}: no boundary variable named {src!r} "
+                                    f"(have: {', '.join(sorted(bounds)) or 'none'}); "
+                                    "name a [[boundary]] or an output as SUBSYSTEM.OUTPUT")
+    for c in config.constraints:
+        if not c.outputs and not c.boundary:
+            problems.append(f"constraint.{c.name}: has no terms; give 'outputs' and/or 'boundary'")
+        for ref in c.outputs:
+            check_output(ref, f"constraint.{c.name}.outputs")
+        for b in c.boundary:
+            if b not in bounds:
+                problems.append(f"constraint.{c.name}.boundary: no boundary variable named {b!r}")
+    if len(config.constraints) != len(config.boundaries):
+        problems.append(
+            f"there are {len(config.boundaries)} [[boundary]] variables and {len(config.constraints)} "
+            "[[constraint]] rows: the coordinator needs exactly one constraint per boundary variable")
+    if not config.boundaries:
+        problems.append("no [[boundary]] variable: declare at least one, with a [[constraint]] for it")
+    steps = config.run.t_end / config.run.dt
+    if abs(steps - round(steps)) > 1e-9 * max(1.0, steps) or round(steps) < 1:
+        problems.append(f"run.t_end: {config.run.t_end} is not a whole number of steps of run.dt = "
+                        f"{config.run.dt}; make t_end a multiple of dt")
+    if not math.isfinite(steps) or steps > 1e9:
+        problems.append("run.t_end / run.dt: more than 1e9 steps; increase dt or shorten t_end")
+    return problems

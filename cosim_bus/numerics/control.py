@@ -1,0 +1,139 @@
+"""The discrete-time sliding-mode control law (ALGORITHM.md §4, the paper's Eqs. 42 and 44-45).
+
+Kernel functions on numpy arrays, and :func:`multirate_update`, the fast loop of Table 1 from point B:
+n Newton steps on s(z) = 0, each saturated to eps0. It evaluates s and J through an *oracle*, so it
+never knows whether the values come from local functions, a memory transport or the bus.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import DivergenceError, SingularJacobianError
+
+__all__ = [
+    "saturate",
+    "newton_direction",
+    "fd_steps",
+    "UpdateResult",
+    "Oracle",
+    "multirate_update",
+]
+
+FloatArray = NDArray[np.float64]
+
+#: An oracle returns (s, J) at a trial z; J may be None when not asked for (``jacobian=False``).
+Oracle = Callable[[FloatArray, bool], tuple[FloatArray, FloatArray | None]]
+
+# Reciprocal condition number below which J counts as singular: a Newton direction would be noise.
+_RCOND_MIN = 1e-13
+
+
+def saturate(delta0: FloatArray, eps0: float) -> FloatArray:
+    """Limit a step to eps0 in the infinity norm, keeping its direction.
+
+    For p = 1 this is the scalar clip to [-eps0, eps0]; for p > 1 the whole vector is scaled by
+    ``min(1, eps0 / ||delta0||_inf)``, so the Newton direction is kept (a componentwise clip would turn it).
+    """
+    delta0 = np.asarray(delta0, dtype=float)
+    peak = float(np.max(np.abs(delta0))) if delta0.size else 0.0
+    if peak <= eps0:
+        return delta0.copy()
+    return delta0 * (eps0 / peak)
+
+
+def newton_direction(J: FloatArray, s: FloatArray) -> FloatArray:
+    """delta0 = -J^-1 s.
+
+    Raises
+    ------
+    SingularJacobianError
+        If J is not finite or its reciprocal condition number is below 1e-13.
+    """
+    J = np.atleast_2d(J)
+    if not np.all(np.isfinite(J)):
+        raise SingularJacobianError(f"the Jacobian ds/dz is not finite: {J.tolist()}")
+    if J.shape == (1, 1):
+        j = float(J[0, 0])
+        if abs(j) < np.finfo(float).tiny:
+            raise SingularJacobianError(f"the Jacobian ds/dz is zero ({j:g})")
+        return -np.asarray(s, dtype=float) / j
+    cond = np.linalg.cond(J)
+    if not np.isfinite(cond) or 1.0 / cond < _RCOND_MIN:
+        raise SingularJacobianError(f"the Jacobian ds/dz is singular (condition number {cond:.3g})")
+    return -np.linalg.solve(J, np.asarray(s, dtype=float))
+
+
+def fd_steps(z: FloatArray, rel: float) -> FloatArray:
+    """Central-difference steps h_l = rel * max(1, |z_l|) (ALGORITHM.md §3)."""
+    return rel * np.maximum(1.0, np.abs(z))
+
+
+@dataclass(frozen=True)
+class UpdateResult:
+    """Outcome of one macro step of the control law."""
+
+    z: FloatArray  # (p,) z_{k+1}
+    s: FloatArray  # (p,) s(x_{k+1}, z_{k+1})
+    remnant: float  # max over the fast iterations of ||J^-1 R||_inf
+    evaluations: int  # oracle calls made (the first, given, not counted)
+
+
+def multirate_update(
+    z: FloatArray,
+    s: FloatArray,
+    J: FloatArray,
+    oracle: Oracle,
+    n: int,
+    eps0: float,
+    s_limit: float = np.inf,
+) -> UpdateResult:
+    """Run the n fast iterations of Table 1 from z_k, given s and J already evaluated at z_k.
+
+    Each iteration: delta0 = -J^-1 s, delta = sat(delta0), z = z + delta; then s and J are evaluated at the
+    new z (J only if another iteration follows). The remnant R = s(z+delta) - s(z) - J delta of every
+    iteration comes for free from the next evaluation.
+
+    Parameters
+    ----------
+    z, s : (p,) arrays
+        z_k and s(x_{k+1}, z_k).
+    J : (p, p) array
+        ds/dz at z_k.
+    oracle : callable
+        ``oracle(z, jacobian) -> (s, J or None)`` at the current state x_{k+1}.
+    n : int
+        Fast iterations, n >= 1 (n = 1: the single-rate law).
+    eps0 : float
+        Saturation threshold, in units of z.
+    s_limit : float
+        |s| above this is divergence.
+
+    Raises
+    ------
+    SingularJacobianError, DivergenceError
+    """
+    z = np.asarray(z, dtype=float)
+    s = np.asarray(s, dtype=float)
+    remnant = 0.0
+    for i in range(n):
+        delta = saturate(newton_direction(J, s), eps0)
+        z_next = z + delta
+        s_next, J_next = oracle(z_next, i < n - 1)
+        if not (np.all(np.isfinite(s_next)) and np.all(np.isfinite(z_next))):
+            raise DivergenceError(f"s or z became non-finite in fast iteration {i + 1} (z = {z_next.tolist()})")
+        if float(np.max(np.abs(s_next))) > s_limit:
+            raise DivergenceError(
+                f"|s| = {float(np.max(np.abs(s_next))):.3g} passed the bound {s_limit:g} "
+                f"in fast iteration {i + 1}"
+            )
+        R = s_next - s - np.atleast_2d(J) @ delta
+        remnant = max(remnant, float(np.max(np.abs(newton_direction(J, -R)))))
+        z, s = z_next, s_next
+        if J_next is not None:
+            J = J_next
+    return UpdateResult(z=z, s=s, remnant=remnant, evaluations=n)

@@ -1,0 +1,30 @@
+"""The wire protocol: pydantic messages and the msgpack codec (no I/O)."""
+
+from .codec import decode, encode
+from .messages import (
+    Capabilities,
+    DescribeReply,
+    DescribeRequest,
+    ErrorReply,
+    OutputInfo,
+    PortInfo,
+    StepReply,
+    StepRequest,
+    TopReply,
+    TopRequest,
+)
+
+__all__ = [
+    "Capabilities",
+    "DescribeReply",
+    "DescribeRequest",
+    "ErrorReply",
+    "OutputInfo",
+    "PortInfo",
+    "StepReply",
+    "StepRequest",
+    "TopReply",
+    "TopRequest",
+    "decode",
+    "encode",
+]

@@ -1,0 +1,169 @@
+"""Wire messages between the coordinator and the subsystem services (pydantic, frozen, ``extra=forbid``).
+
+Every message carries a ``kind`` tag, the ``protocol`` version and the ``run_id``. Numbers are float64;
+vectors are lists of numbers and matrices lists of rows (the one rule for arrays, see ``codec``).
+
+Exchange, per run (ALGORITHM.md §4, Table 1)::
+
+    coordinator                           subsystem service
+    DescribeRequest(parameters)   ───▶    creates the model, state x_0
+                                  ◀───    DescribeReply(ports, orders, y..y^(q-1) at x_0)
+    TopRequest(state=0, points)   ───▶    y^(q)(x_0, u) at each point
+                                  ◀───    TopReply
+    StepRequest(step=k, inputs,   ───▶    steps x_k -> x_{k+1}; y^(q)(x_{k+1}, u) at each point
+                points)           ◀───    StepReply(y..y^(q-1) at x_{k+1}, top values)
+    TopRequest(state=k+1, points) ───▶    (n fast iterations of the coordinator)
+                                  ◀───    TopReply
+    any request                   ◀───    ErrorReply(code, message) when it cannot be served
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from .. import PROTOCOL_VERSION
+
+__all__ = [
+    "PROTOCOL_VERSION",
+    "RunId",
+    "PortInfo",
+    "OutputInfo",
+    "Capabilities",
+    "DescribeRequest",
+    "DescribeReply",
+    "StepRequest",
+    "StepReply",
+    "TopRequest",
+    "TopReply",
+    "ErrorReply",
+    "Request",
+    "Reply",
+    "Message",
+]
+
+RunId = Annotated[str, Field(pattern=r"^[A-Za-z0-9_-]{1,64}$")]
+Name = Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_-]{0,63}$")]
+Vector = list[float]
+Matrix = list[list[float]]
+#: Limits that keep one message from exhausting a service (points per query, values per vector).
+MAX_POINTS = 4096
+MAX_PORTS = 4096
+
+
+class _Message(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    protocol: int = PROTOCOL_VERSION
+    run_id: RunId
+
+
+class PortInfo(BaseModel):
+    """An input port as the subsystem describes it."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    name: Name
+    unit: str = ""
+
+
+class OutputInfo(BaseModel):
+    """An output port and its relative order q."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    name: Name
+    order: Annotated[int, Field(ge=0, le=64)]
+    unit: str = ""
+
+
+class Capabilities(BaseModel):
+    """Optional parts of the contract a subsystem offers."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    jacobian: bool = False
+
+
+class DescribeRequest(_Message):
+    """Create (or re-create) the model with ``parameters`` and describe it; resets the step count to 0."""
+
+    kind: Literal["describe"] = "describe"
+    subsystem: Name
+    parameters: dict[str, Any] = Field(default_factory=dict)
+
+
+class DescribeReply(_Message):
+    """Ports, relative orders, and y..y^(q-1) of every output at x_0 (``initial``, one list per output)."""
+
+    kind: Literal["description"] = "description"
+    subsystem: Name
+    inputs: Annotated[list[PortInfo], Field(max_length=MAX_PORTS)]
+    outputs: Annotated[list[OutputInfo], Field(max_length=MAX_PORTS)]
+    capabilities: Capabilities = Capabilities()
+    initial: Matrix
+    software: str = ""
+
+
+class StepRequest(_Message):
+    """Advance from state ``step`` to ``step + 1`` with ``inputs`` held (declared input order).
+
+    ``points`` (rows of inputs) ask for y^(q) at the new state right away, saving a round trip; with
+    ``jacobian`` the reply also carries d y^(q)/d u at each point (if the subsystem offers it).
+    """
+
+    kind: Literal["step"] = "step"
+    step: Annotated[int, Field(ge=0)]
+    t: float
+    dt: Annotated[float, Field(gt=0)]
+    inputs: Annotated[Vector, Field(max_length=MAX_PORTS)]
+    points: Annotated[Matrix, Field(max_length=MAX_POINTS)] = Field(default_factory=list)
+    jacobian: bool = False
+
+
+class StepReply(_Message):
+    """y..y^(q-1) of every output at the new state, and y^(q) at the requested points."""
+
+    kind: Literal["stepped"] = "stepped"
+    subsystem: Name
+    step: int
+    derivatives: Matrix
+    top: Matrix = Field(default_factory=list)
+    jacobian: list[Matrix] = Field(default_factory=list)
+
+
+class TopRequest(_Message):
+    """A z-query: y^(q) at state ``state`` (steps completed) for each row of ``points``."""
+
+    kind: Literal["top"] = "top"
+    state: Annotated[int, Field(ge=0)]
+    points: Annotated[Matrix, Field(min_length=1, max_length=MAX_POINTS)]
+    jacobian: bool = False
+
+
+class TopReply(_Message):
+    """``top[i][j]`` = y_j^(q_j) at point i; ``jacobian[i][j][k]`` = d y_j^(q_j) / d u_k at point i."""
+
+    kind: Literal["top_values"] = "top_values"
+    subsystem: Name
+    state: int
+    top: Matrix
+    jacobian: list[Matrix] = Field(default_factory=list)
+
+
+class ErrorReply(_Message):
+    """A request that could not be served. ``code`` is machine-readable, ``message`` says what to do."""
+
+    kind: Literal["error"] = "error"
+    subsystem: str = ""
+    step: int | None = None
+    code: str
+    message: str
+    # An error may have to answer a request whose run id could not even be read.
+    run_id: str = ""
+
+
+Request = Annotated[DescribeRequest | StepRequest | TopRequest, Field(discriminator="kind")]
+Reply = Annotated[DescribeReply | StepReply | TopReply | ErrorReply, Field(discriminator="kind")]
+Message = Annotated[
+    DescribeRequest | StepRequest | TopRequest | DescribeReply | StepReply | TopReply | ErrorReply,
+    Field(discriminator="kind"),
+]

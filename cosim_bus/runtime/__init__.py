@@ -1,0 +1,1 @@
+"""Runtime: the subsystem service, the coordinator loop, results, and the local runner."""

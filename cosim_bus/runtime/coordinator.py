@@ -1,0 +1,400 @@
+"""The Boundary Condition Coordinator loop: Table 1 of the paper over any transport (no math of its own).
+
+The loop only builds requests, reads replies and calls the numerics kernel. It never sees a state or a
+model: what it knows of each subsystem is its description, its outputs and their derivatives, and y^(q)
+at the trial inputs it asks for.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import uuid
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .. import PROTOCOL_VERSION
+from ..config import SystemConfig
+from ..errors import (
+    ConfigError,
+    CosimError,
+    DivergenceError,
+    NumericalError,
+    ProtocolError,
+    SubsystemError,
+)
+from ..numerics import fd_steps, multirate_update
+from ..protocol import (
+    DescribeReply,
+    DescribeRequest,
+    ErrorReply,
+    StepReply,
+    StepRequest,
+    TopReply,
+    TopRequest,
+    decode,
+    encode,
+)
+from ..transport.base import Phase, Transport
+from .plan import Plan, SubsystemPlan, compile_plan
+from .results import ResultsWriter, RunSummary, write_summary
+
+__all__ = ["Coordinator", "new_run_id"]
+
+FloatArray = NDArray[np.float64]
+#: Called after every completed step with (steps done, steps planned).
+Progress = Callable[[int, int], None]
+
+
+def new_run_id() -> str:
+    """A fresh run id (12 hex digits)."""
+    return uuid.uuid4().hex[:12]
+
+
+class Coordinator:
+    """Runs one system over one transport.
+
+    Parameters
+    ----------
+    config
+        The validated system.
+    transport
+        Reaches the subsystems named in ``config``.
+    run_id
+        Scopes every message; a fresh one by default.
+    transport_name
+        Recorded in the summary.
+    """
+
+    def __init__(self, config: SystemConfig, transport: Transport, run_id: str | None = None,
+                 transport_name: str = "memory") -> None:
+        self.config = config
+        self.transport = transport
+        self.run_id = run_id or new_run_id()
+        self.transport_name = transport_name
+        self.plan: Plan | None = None
+        self.descriptions: dict[str, DescribeReply] = {}
+        self.round_trips = 0
+
+    # -- messaging -----------------------------------------------------------------------------------
+    def _exchange(self, phase: Phase, requests: Mapping[str, Any], step: int | None) -> dict[str, Any]:
+        """Send messages to subsystems in parallel; decode replies; turn error replies into errors."""
+        raw = self.transport.exchange(phase, {n: encode(m) for n, m in requests.items()})
+        self.round_trips += 1
+        replies = {}
+        for name in requests:
+            try:
+                msg = decode(raw[name])
+            except ProtocolError as exc:
+                raise SubsystemError(f"subsystem {name} sent an unreadable {phase} reply: {exc}",
+                                     subsystem=name, step=step, code="malformed") from exc
+            if isinstance(msg, ErrorReply):
+                raise SubsystemError(f"subsystem {name} refused the {phase} request: {msg.message}",
+                                     subsystem=name, step=step, code=msg.code)
+            if msg.run_id != self.run_id:
+                raise SubsystemError(f"subsystem {name} answered for run {msg.run_id!r}, not {self.run_id!r}",
+                                     subsystem=name, step=step, code="wrong_run")
+            replies[name] = msg
+        return replies
+
+    # -- handshake -----------------------------------------------------------------------------------
+    def handshake(self) -> Plan:
+        """Describe every subsystem with its parameters; check versions, ports and orders.
+
+        Raises
+        ------
+        ConfigError
+            Naming each subsystem whose reply does not fit the system file, before any step runs.
+        """
+        requests = {s.name: DescribeRequest(run_id=self.run_id, subsystem=s.name, parameters=s.parameters)
+                    for s in self.config.subsystems}
+        raw = self.transport.exchange("describe", {n: encode(m) for n, m in requests.items()})
+        self.round_trips += 1
+        problems = []
+        for name in requests:
+            try:
+                msg = decode(raw[name])
+            except ProtocolError as exc:
+                problems.append(f"subsystem.{name}: its describe reply is unreadable: {exc}")
+                continue
+            if isinstance(msg, ErrorReply):
+                field = "parameters" if msg.code == "bad_parameters" else "source"
+                problems.append(f"subsystem.{name}.{field}: {msg.message}")
+            elif not isinstance(msg, DescribeReply):
+                problems.append(f"subsystem.{name}: answered describe with a {msg.kind!r} message")
+            elif msg.protocol != PROTOCOL_VERSION:
+                problems.append(f"subsystem.{name}: speaks protocol {msg.protocol}, the coordinator "
+                                f"{PROTOCOL_VERSION}; run both with the same cosim-bus version")
+            elif msg.run_id != self.run_id or msg.subsystem != name:
+                problems.append(f"subsystem.{name}: answered as {msg.subsystem!r} for run {msg.run_id!r}")
+            else:
+                self.descriptions[name] = msg
+        if problems:
+            raise ConfigError(problems)
+        self.plan = compile_plan(self.config, self.descriptions)
+        return self.plan
+
+    # -- the loop ------------------------------------------------------------------------------------
+    def run(self, out_dir: Path, progress: Progress | None = None) -> RunSummary:
+        """Run the whole time grid, writing ``results.csv`` row by row and ``summary.json`` at the end.
+
+        Numerical and subsystem failures end the run with status ``diverged`` or ``failed``; they are
+        reported in the summary, not raised. ``ConfigError`` from the handshake is raised.
+        """
+        t_start = time.perf_counter()
+        plan = self.plan or self.handshake()
+        out_dir.mkdir(parents=True, exist_ok=True)
+        writer = ResultsWriter(out_dir / "results.csv", plan.columns())
+        stats = _Stats(self.config.run.t_end / 2.0)
+        cfg, co = self.config.run, self.config.coordinator
+        N = cfg.steps
+        status, message, failed_step, culprit = "completed", "", None, None
+        k = 0
+        z = plan.z0.copy()
+        t_loop = time.perf_counter()
+        try:
+            loop = _Loop(self, plan)
+            row = loop.initial(z)
+            writer.write(row)
+            stats.add(0.0, loop.s, loop.g)
+            for k in range(N):
+                t_next = (k + 1) * cfg.dt
+                z, remnant = loop.step(k, z)
+                writer.write([t_next, *z.tolist(), *loop.s.tolist(), *loop.g.tolist(), *loop.y.tolist(),
+                              remnant])
+                stats.add(t_next, loop.s, loop.g)
+                if progress is not None:
+                    progress(k + 1, N)
+            k = N
+            message = f"completed {N} steps"
+        except DivergenceError as exc:
+            status, failed_step, culprit = "diverged", k, exc.subsystem
+            message = f"diverged at step {k} (t = {k * cfg.dt:.6g} s): {exc}. {_advice(co)}"
+        except NumericalError as exc:
+            status, failed_step, culprit = "failed", k, exc.subsystem
+            message = f"failed at step {k} (t = {k * cfg.dt:.6g} s): {exc}"
+        except SubsystemError as exc:
+            status, failed_step, culprit = "failed", k, exc.subsystem
+            message = f"failed at step {k} (t = {k * cfg.dt:.6g} s): {exc}"
+        except CosimError as exc:
+            status, failed_step = "failed", k
+            message = f"failed at step {k} (t = {k * cfg.dt:.6g} s): {exc}"
+        except KeyboardInterrupt:
+            status, failed_step = "failed", k
+            message = f"interrupted at step {k} (t = {k * cfg.dt:.6g} s); results up to there are kept"
+        finally:
+            writer.close()
+        loop_s = time.perf_counter() - t_loop
+        done = writer.rows - 1 if writer.rows else 0
+        converged = (status == "completed" and stats.late_g < cfg.tol and stats.late_s < cfg.tol)
+        summary = RunSummary(
+            status=status, message=message, run_id=self.run_id, transport=self.transport_name,
+            steps=done, steps_planned=N, dt=cfg.dt, t_end=cfg.t_end, t_reached=done * cfg.dt,
+            max_abs_g=stats.max_g, max_abs_s=stats.max_s, late_max_abs_g=stats.late_g,
+            late_max_abs_s=stats.late_s, converged=converged, tol=cfg.tol,
+            final_z=dict(zip(plan.boundary, (float(v) for v in z))),
+            index=dict(zip(plan.constraints, (int(r) for r in plan.index))),
+            wall_s=time.perf_counter() - t_start, loop_s=loop_s,
+            steps_per_s=done / loop_s if loop_s > 0 else math.nan,
+            round_trips=self.round_trips, round_trips_per_step=self.round_trips / max(done, 1),
+            failed_step=failed_step, subsystem=culprit,
+            config=self.config.model_dump(mode="json", by_alias=True),
+        )
+        write_summary(out_dir / "summary.json", summary)
+        return summary
+
+
+def _advice(co: Any) -> str:
+    return (f"Check the convergence condition (paper Eq. 50) with lambda = {co.lam:g}, n = {co.n}, "
+            f"eps0 = {co.eps0:g}: raise n * eps0 if z cannot follow the drift of s, lower eps0 if the "
+            "remnant |J^-1 R| exceeds eps0, or raise lambda if J is too small")
+
+
+class _Stats:
+    """Running maxima of |g| and |s|, overall and on the second half."""
+
+    def __init__(self, t_late: float) -> None:
+        self.t_late = t_late
+        self.max_g = self.max_s = 0.0
+        self.late_g = self.late_s = math.nan
+
+    def add(self, t: float, s: FloatArray, g: FloatArray) -> None:
+        sg, ss = float(np.max(np.abs(g))), float(np.max(np.abs(s)))
+        self.max_g, self.max_s = max(self.max_g, sg), max(self.max_s, ss)
+        if t >= self.t_late - 1e-12:
+            self.late_g = sg if math.isnan(self.late_g) else max(self.late_g, sg)
+            self.late_s = ss if math.isnan(self.late_s) else max(self.late_s, ss)
+
+
+class _Loop:
+    """The per-step state of one run: the latest derivatives, top values and outputs."""
+
+    def __init__(self, co: Coordinator, plan: Plan) -> None:
+        self.co = co
+        self.plan = plan
+        self.maps = plan.maps
+        settings = co.config.coordinator
+        self.n, self.eps0, self.s_limit, self.fd = settings.n, settings.eps0, settings.s_limit, settings.fd_step
+        self.dt = co.config.run.dt
+        m = len(plan.outputs)
+        self.d = np.concatenate([np.asarray(co.descriptions[sp.name].initial[j], dtype=float)
+                                 for sp in plan.subsystems for j in range(len(sp.outputs))]
+                                or [np.zeros(0)])
+        self.T = np.zeros(m)
+        self.y = np.zeros(m)
+        self.state = 0
+        self.queried = [sp for sp in plan.subsystems if sp.queried]
+        # outputs whose value is the top value (order 0) rather than the first derivative entry
+        self.zero_order = plan.orders == 0
+        off = np.concatenate([[0], np.cumsum(plan.orders)])[:-1]
+        self.y_from_d = np.where(self.zero_order, 0, off)
+        self.s = np.zeros(len(plan.boundary))
+        self.g = np.zeros(len(plan.boundary))
+        self._check_finite(self.d, None, "initial derivatives", 0)
+
+    # values -----------------------------------------------------------------------------------------
+    def _outputs(self) -> FloatArray:
+        """y at the current state: y_j = d[first entry of j] for q_j >= 1, the top value for q_j = 0."""
+        y = self.d[self.y_from_d] if self.d.size else np.zeros(len(self.zero_order))
+        return np.where(self.zero_order, self.T, y)
+
+    def _inputs(self, sp: SubsystemPlan, z: FloatArray, y: FloatArray) -> FloatArray:
+        return sp.offset + sp.Gz @ z + sp.Gy @ y
+
+    def _check_finite(self, values: FloatArray, sp: SubsystemPlan | None, what: str, step: int) -> None:
+        if np.all(np.isfinite(values)):
+            return
+        name = sp.name if sp is not None else "?"
+        raise DivergenceError(f"subsystem {name} returned a non-finite value in {what} "
+                              f"({values.tolist()})", step=step, subsystem=sp.name if sp else None)
+
+    # z-queries --------------------------------------------------------------------------------------
+    def _stencil(self, sp: SubsystemPlan, z: FloatArray, y: FloatArray, jacobian: bool,
+                 h: FloatArray) -> list[list[float]]:
+        """Rows of trial inputs: u(z), then u(z +- h_l e_l) for each finite-difference column l."""
+        u = self._inputs(sp, z, y)
+        rows = [u]
+        if jacobian and not sp.analytic:
+            for col in sp.fd_columns:
+                du = sp.Gz[:, col] * h[col]
+                rows += [u + du, u - du]
+        return [r.tolist() for r in rows]
+
+    def _absorb(self, sp: SubsystemPlan, top: list[list[float]], jac: list[list[list[float]]],
+                jacobian: bool, h: FloatArray, dTdz: FloatArray | None, step: int) -> None:
+        """Store one subsystem's top values (and its rows of dT/dz) from a reply."""
+        n_out = len(sp.outputs)
+        expected = 1 + (2 * len(sp.fd_columns) if jacobian and not sp.analytic else 0)
+        vals = np.asarray(top, dtype=float)
+        if vals.shape != (expected, n_out):
+            raise SubsystemError(f"subsystem {sp.name} returned top values of shape {vals.shape}, expected "
+                                 f"{(expected, n_out)}", subsystem=sp.name, step=step, code="bad_size")
+        self._check_finite(vals, sp, "y^(q) (top)", step)
+        self.T[sp.out_slice] = vals[0]
+        if jacobian and dTdz is not None:
+            if sp.analytic:
+                J = np.asarray(jac, dtype=float)
+                if J.shape[:1] != (1,) or J.shape[1:] != (n_out, len(sp.inputs)):
+                    raise SubsystemError(f"subsystem {sp.name} returned a Jacobian of shape {J.shape}",
+                                         subsystem=sp.name, step=step, code="bad_size")
+                self._check_finite(J, sp, "d y^(q) / d u", step)
+                dTdz[sp.out_slice] = J[0] @ sp.Gz
+            else:
+                for a, col in enumerate(sp.fd_columns):
+                    dTdz[sp.out_slice, col] = (vals[1 + 2 * a] - vals[2 + 2 * a]) / (2.0 * h[col])
+
+    def _query(self, z: FloatArray, jacobian: bool, y: FloatArray) -> FloatArray | None:
+        """One round trip of z-queries to every queried subsystem at the current state."""
+        h = fd_steps(z, self.fd)
+        dTdz = np.zeros((len(self.T), len(z))) if jacobian else None
+        if not self.queried:
+            return dTdz
+        requests = {sp.name: TopRequest(run_id=self.co.run_id, state=self.state,
+                                        points=self._stencil(sp, z, y, jacobian, h),
+                                        jacobian=jacobian and sp.analytic)
+                    for sp in self.queried}
+        replies = self.co._exchange("top", requests, self.state)
+        for sp in self.queried:
+            rep: TopReply = replies[sp.name]
+            if rep.state != self.state:
+                raise SubsystemError(f"subsystem {sp.name} answered for state {rep.state}, not {self.state}",
+                                     subsystem=sp.name, step=self.state, code="wrong_state")
+            self._absorb(sp, rep.top, rep.jacobian, jacobian, h, dTdz, self.state)
+        return dTdz
+
+    # phases -----------------------------------------------------------------------------------------
+    def initial(self, z: FloatArray) -> list[float]:
+        """Row of t = 0: s and g at (x_0, z_0)."""
+        self._query(z, False, self._outputs())
+        self.s = self.maps.s(self.d, self.T, z)
+        self.g = self.maps.g(self.d, self.T, z)
+        self.y = self._outputs()
+        return [0.0, *z.tolist(), *self.s.tolist(), *self.g.tolist(), *self.y.tolist(), math.nan]
+
+    def step(self, k: int, z: FloatArray) -> tuple[FloatArray, float]:
+        """Macro step k -> k+1 (Table 1, points A and B). Returns z_{k+1} and the step's remnant."""
+        co, plan = self.co, self.plan
+        y = self.y
+        h = fd_steps(z, self.fd)
+        # A: every subsystem steps with z_k held. Those whose inputs depend on z alone also evaluate y^(q)
+        # at the new state for z_k (and its stencil) in the same round trip.
+        early = {sp.name for sp in self.queried if not np.any(sp.Gy)}
+        requests = {}
+        for sp in plan.subsystems:
+            pts = self._stencil(sp, z, y, True, h) if sp.name in early else []
+            requests[sp.name] = StepRequest(run_id=co.run_id, step=k, t=k * self.dt, dt=self.dt,
+                                            inputs=self._inputs(sp, z, y).tolist(), points=pts,
+                                            jacobian=bool(pts) and sp.analytic)
+        replies = co._exchange("step", requests, k)
+        self.state = k + 1
+        for sp in plan.subsystems:
+            rep: StepReply = replies[sp.name]
+            if rep.step != k:
+                raise SubsystemError(f"subsystem {sp.name} answered for step {rep.step}, not {k}",
+                                     subsystem=sp.name, step=k, code="wrong_step")
+            rows = rep.derivatives
+            if [len(r) for r in rows] != list(sp.orders):
+                raise SubsystemError(f"subsystem {sp.name} returned derivatives of lengths "
+                                     f"{[len(r) for r in rows]}, expected {list(sp.orders)}",
+                                     subsystem=sp.name, step=k, code="bad_size")
+            dvals = np.asarray([v for r in rows for v in r], dtype=float)
+            self._check_finite(dvals, sp, "outputs and their derivatives", k)
+            self.d[sp.d_slice] = dvals
+        # B: s and J at (x_{k+1}, z_k), then n fast iterations
+        dTdz = np.zeros((len(self.T), len(z)))
+        for sp in self.queried:
+            if sp.name in early:
+                rep = replies[sp.name]
+                self._absorb(sp, rep.top, rep.jacobian, True, h, dTdz, k)
+        y_links = self._outputs()
+        if len(early) < len(self.queried):
+            late = self._query(z, True, y_links)
+            assert late is not None
+            for sp in self.queried:
+                if sp.name not in early:
+                    dTdz[sp.out_slice] = late[sp.out_slice]
+        s_free = self.maps.s_free(self.d)
+        St, Sz = self.maps.St, self.maps.Sz
+        s = s_free + St @ self.T + Sz @ z
+        if not np.all(np.isfinite(s)) or float(np.max(np.abs(s))) > self.s_limit:
+            raise DivergenceError(f"|s| = {float(np.max(np.abs(s))):.3g} at z_k exceeds the bound "
+                                  f"{self.s_limit:g}", step=k)
+        J = self.maps.jacobian(dTdz)
+
+        def oracle(zeta: FloatArray, jacobian: bool) -> tuple[FloatArray, FloatArray | None]:
+            d = self._query(zeta, jacobian, y_links)
+            return s_free + St @ self.T + Sz @ zeta, (self.maps.jacobian(d) if d is not None else None)
+
+        try:
+            res = multirate_update(z, s, J, oracle, self.n, self.eps0, self.s_limit)
+        except NumericalError as exc:
+            exc.step = k
+            raise
+        self.s = res.s
+        self.g = self.maps.g(self.d, self.T, res.z)
+        self.y = self._outputs()
+        return res.z, res.remnant

@@ -1,0 +1,100 @@
+"""Results on disk: ``results.csv`` written row by row as steps complete, and ``summary.json``.
+
+Every completed step is on disk before the next one starts (each row is flushed), so a run that
+diverges, fails or is killed keeps what it computed.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+__all__ = ["ResultsWriter", "RunSummary", "write_summary", "read_results"]
+
+
+class ResultsWriter:
+    """Appends rows of floats to a CSV file with a fixed header, flushing each row."""
+
+    def __init__(self, path: Path, columns: Sequence[str]) -> None:
+        self.path = path
+        self.columns = list(columns)
+        self._f = open(path, "w", encoding="utf-8", newline="\n")
+        self._f.write(",".join(self.columns) + "\n")
+        self._f.flush()
+        self.rows = 0
+
+    def write(self, row: Sequence[float]) -> None:
+        """Write one row (floats in header order), at full precision (repr round-trips exactly)."""
+        if len(row) != len(self.columns):
+            raise ValueError(f"row has {len(row)} values for {len(self.columns)} columns")
+        self._f.write(",".join(map(repr, row)) + "\n")
+        self._f.flush()
+        self.rows += 1
+
+    def close(self) -> None:
+        if not self._f.closed:
+            self._f.flush()
+            os.fsync(self._f.fileno())
+            self._f.close()
+
+
+def read_results(path: Path) -> tuple[list[str], list[list[float]]]:
+    """Header and rows of a results.csv (standard library only)."""
+    with open(path, encoding="utf-8") as f:
+        header = f.readline().strip().split(",")
+        rows = [[float(v) for v in line.split(",")] for line in f if line.strip()]
+    return header, rows
+
+
+def _clean(value: Any) -> Any:
+    """JSON has no NaN: non-finite floats become null."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_clean(v) for v in value]
+    return value
+
+
+@dataclass
+class RunSummary:
+    """What ``summary.json`` holds."""
+
+    status: str  # completed | diverged | failed
+    message: str
+    run_id: str
+    transport: str
+    steps: int  # completed steps
+    steps_planned: int
+    dt: float
+    t_end: float  # as configured
+    t_reached: float
+    max_abs_g: float
+    max_abs_s: float
+    late_max_abs_g: float  # over t >= t_end / 2
+    late_max_abs_s: float
+    converged: bool  # completed, and late max |g| and |s| below tol
+    tol: float
+    final_z: dict[str, float]
+    index: dict[str, int]
+    wall_s: float
+    loop_s: float
+    steps_per_s: float
+    round_trips: int
+    round_trips_per_step: float
+    failed_step: int | None = None
+    subsystem: str | None = None
+    config: dict[str, Any] = field(default_factory=dict)
+
+
+def write_summary(path: Path, summary: RunSummary) -> None:
+    """Write ``summary.json`` atomically (a reader never sees half a file)."""
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(_clean(asdict(summary)), indent=2) + "\n", encoding="utf-8")
+    os.replace(tmp, path)
