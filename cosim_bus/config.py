@@ -72,7 +72,13 @@ class CoordinatorSettings(_Table):
     n: int = Field(1, ge=1, le=100_000, description="fast iterations per step (1: single-rate)")
     eps0: Positive = Field(1.0, description="saturation threshold on each z update")
     fd_step: float = Field(1e-6, gt=0, lt=1, description="relative central-difference step for J")
-    zquery: Literal["exact"] = Field("exact", description="how the coordinator queries y^(q) at trial z")
+    zquery: Literal["window", "exact"] = Field(
+        "window", description="window: each step reply carries y^(q) over the reachable window of z as a "
+        "Chebyshev series and the coordinator iterates locally; exact: one round trip per fast iteration")
+    window_tol: float = Field(1e-10, gt=0, lt=1, description="accepted relative error of the window series")
+    window_max_samples: int = Field(129, ge=2, le=4096, description="most samples of y^(q) per window")
+    window_growth: float = Field(4.0, ge=1, allow_inf_nan=False,
+                                 description="window half-width: this many times the largest recent |dz|")
     jacobian: Literal["auto", "fd"] = Field(
         "auto", description="auto: analytic dy^(q)/du where a subsystem offers it; fd: always differences")
     s_limit: Positive = Field(1e6, description="|s| above this stops the run as diverged")

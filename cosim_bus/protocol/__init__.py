@@ -12,6 +12,8 @@ from .messages import (
     StepRequest,
     TopReply,
     TopRequest,
+    WindowFit,
+    WindowSpec,
 )
 
 __all__ = [
@@ -25,6 +27,8 @@ __all__ = [
     "StepRequest",
     "TopReply",
     "TopRequest",
+    "WindowFit",
+    "WindowSpec",
     "decode",
     "encode",
 ]

@@ -8,7 +8,7 @@ saying what was wrong.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, get_args
 
 import msgpack
 from pydantic import BaseModel, TypeAdapter, ValidationError
@@ -22,6 +22,8 @@ __all__ = ["encode", "decode", "MAX_MESSAGE_BYTES"]
 MAX_MESSAGE_BYTES = 16 * 1024 * 1024
 
 _MESSAGE: TypeAdapter[Any] = TypeAdapter(Message)
+#: The ``kind`` tags of the protocol, read off the members of the ``Message`` union.
+_KINDS: tuple[str, ...] = tuple(m.model_fields["kind"].default for m in get_args(get_args(Message)[0]))
 
 
 def encode(message: BaseModel) -> bytes:
@@ -35,7 +37,9 @@ def decode(data: bytes | bytearray | memoryview) -> Any:
     Raises
     ------
     ProtocolError
-        If the payload is too large, is not msgpack, or does not match any message schema.
+        If the payload is too large (code ``too_large``), is not msgpack or not a map with a ``kind``
+        (``malformed``), has a kind this side does not know (``unknown_kind``), or does not match the
+        schema of its kind (``schema``).
     """
     if len(data) > MAX_MESSAGE_BYTES:
         raise ProtocolError(f"message of {len(data)} bytes exceeds the limit of {MAX_MESSAGE_BYTES}",
@@ -47,8 +51,13 @@ def decode(data: bytes | bytearray | memoryview) -> Any:
                             code="malformed") from exc
     if not isinstance(obj, dict) or "kind" not in obj:
         raise ProtocolError("payload is not a message: expected a map with a 'kind' field", code="malformed")
+    if not isinstance(obj["kind"], str) or obj["kind"] not in _KINDS:
+        raise ProtocolError(f"unknown message kind {obj['kind']!r}; this side knows: {', '.join(_KINDS)}",
+                            code="unknown_kind")
     try:
-        return _MESSAGE.validate_python(obj)
+        # strict: msgpack carries real types, so a string "0.5" for a float or true for an integer is an
+        # error, not something to coerce (an integer for a float is still fine)
+        return _MESSAGE.validate_python(obj, strict=True)
     except ValidationError as exc:
         details = "; ".join(
             f"{'.'.join(str(x) for x in e['loc']) or '<message>'}: {e['msg']}" for e in exc.errors()[:5]

@@ -10,8 +10,9 @@ Exchange, per run (ALGORITHM.md §4, Table 1)::
                                   ◀───    DescribeReply(ports, orders, y..y^(q-1) at x_0)
     TopRequest(state=0, points)   ───▶    y^(q)(x_0, u) at each point
                                   ◀───    TopReply
-    StepRequest(step=k, inputs,   ───▶    steps x_k -> x_{k+1}; y^(q)(x_{k+1}, u) at each point
-                points)           ◀───    StepReply(y..y^(q-1) at x_{k+1}, top values)
+    StepRequest(step=k, inputs,   ───▶    steps x_k -> x_{k+1}; y^(q)(x_{k+1}, u) at each point,
+                points | window)  ◀───    or over the window; StepReply(y..y^(q-1) at x_{k+1}, top values
+                                          or WindowFit)
     TopRequest(state=k+1, points) ───▶    (n fast iterations of the coordinator)
                                   ◀───    TopReply
     any request                   ◀───    ErrorReply(code, message) when it cannot be served
@@ -35,6 +36,8 @@ __all__ = [
     "DescribeReply",
     "StepRequest",
     "StepReply",
+    "WindowSpec",
+    "WindowFit",
     "TopRequest",
     "TopReply",
     "ErrorReply",
@@ -103,6 +106,30 @@ class DescribeReply(_Message):
     software: str = ""
 
 
+class WindowSpec(BaseModel):
+    """Ask for y^(q) over a window of inputs: u(theta) = center + theta @ axes, theta in [-1, 1]^p."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    center: Annotated[Vector, Field(max_length=MAX_PORTS)]
+    axes: Annotated[Matrix, Field(min_length=1, max_length=8)]
+    tol: Annotated[float, Field(gt=0, lt=1)]
+    max_samples: Annotated[int, Field(ge=2, le=MAX_POINTS)]
+
+
+class WindowFit(BaseModel):
+    """Tensor Chebyshev coefficients of y^(q) over the window, per output (C order, ``degree`` per axis).
+
+    ``error`` is the estimate per output; ``converged`` says whether it met the tolerance.
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    degree: Annotated[int, Field(ge=0)]
+    coefficients: Vector
+    error: Vector
+    converged: bool
+    samples: int
+
+
 class StepRequest(_Message):
     """Advance from state ``step`` to ``step + 1`` with ``inputs`` held (declared input order).
 
@@ -117,6 +144,7 @@ class StepRequest(_Message):
     inputs: Annotated[Vector, Field(max_length=MAX_PORTS)]
     points: Annotated[Matrix, Field(max_length=MAX_POINTS)] = Field(default_factory=list)
     jacobian: bool = False
+    window: WindowSpec | None = None
 
 
 class StepReply(_Message):
@@ -128,6 +156,7 @@ class StepReply(_Message):
     derivatives: Matrix
     top: Matrix = Field(default_factory=list)
     jacobian: list[Matrix] = Field(default_factory=list)
+    window: WindowFit | None = None
 
 
 class TopRequest(_Message):
@@ -137,6 +166,7 @@ class TopRequest(_Message):
     state: Annotated[int, Field(ge=0)]
     points: Annotated[Matrix, Field(min_length=1, max_length=MAX_POINTS)]
     jacobian: bool = False
+    window: WindowSpec | None = None
 
 
 class TopReply(_Message):
@@ -147,6 +177,7 @@ class TopReply(_Message):
     state: int
     top: Matrix
     jacobian: list[Matrix] = Field(default_factory=list)
+    window: WindowFit | None = None
 
 
 class ErrorReply(_Message):

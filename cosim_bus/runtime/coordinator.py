@@ -10,9 +10,9 @@ from __future__ import annotations
 import math
 import time
 import uuid
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -27,7 +27,7 @@ from ..errors import (
     ProtocolError,
     SubsystemError,
 )
-from ..numerics import fd_steps, multirate_update
+from ..numerics import chebyshev, fd_steps, multirate_update
 from ..protocol import (
     DescribeReply,
     DescribeRequest,
@@ -36,6 +36,8 @@ from ..protocol import (
     StepRequest,
     TopReply,
     TopRequest,
+    WindowFit,
+    WindowSpec,
     decode,
     encode,
 )
@@ -43,11 +45,19 @@ from ..transport.base import Phase, Transport
 from .plan import Plan, SubsystemPlan, compile_plan
 from .results import ResultsWriter, RunSummary, write_summary
 
-__all__ = ["Coordinator", "new_run_id"]
+__all__ = ["Coordinator", "Monitor", "new_run_id"]
 
 FloatArray = NDArray[np.float64]
 #: Called after every completed step with (steps done, steps planned).
 Progress = Callable[[int, int], None]
+
+
+class Monitor(Protocol):
+    """Receives the run's status changes and every results row (e.g. to publish them on the bus)."""
+
+    def status(self, info: Mapping[str, Any]) -> None: ...
+
+    def row(self, values: Sequence[float], force: bool = False) -> None: ...
 
 
 def new_run_id() -> str:
@@ -139,7 +149,8 @@ class Coordinator:
         return self.plan
 
     # -- the loop ------------------------------------------------------------------------------------
-    def run(self, out_dir: Path, progress: Progress | None = None) -> RunSummary:
+    def run(self, out_dir: Path, progress: Progress | None = None, monitor: Monitor | None = None
+            ) -> RunSummary:
         """Run the whole time grid, writing ``results.csv`` row by row and ``summary.json`` at the end.
 
         Numerical and subsystem failures end the run with status ``diverged`` or ``failed``; they are
@@ -156,17 +167,24 @@ class Coordinator:
         k = 0
         z = plan.z0.copy()
         t_loop = time.perf_counter()
+        if monitor is not None:
+            monitor.status({"run_id": self.run_id, "status": "running", "step": 0, "steps_planned": N})
+        loop: _Loop | None = None
         try:
             loop = _Loop(self, plan)
             row = loop.initial(z)
             writer.write(row)
+            if monitor is not None:
+                monitor.row(row)
             stats.add(0.0, loop.s, loop.g)
             for k in range(N):
                 t_next = (k + 1) * cfg.dt
                 z, remnant = loop.step(k, z)
-                writer.write([t_next, *z.tolist(), *loop.s.tolist(), *loop.g.tolist(), *loop.y.tolist(),
-                              remnant])
+                row = [t_next, *z.tolist(), *loop.s.tolist(), *loop.g.tolist(), *loop.y.tolist(), remnant]
+                writer.write(row)
                 stats.add(t_next, loop.s, loop.g)
+                if monitor is not None:
+                    monitor.row(row)
                 if progress is not None:
                     progress(k + 1, N)
             k = N
@@ -201,11 +219,20 @@ class Coordinator:
             wall_s=time.perf_counter() - t_start, loop_s=loop_s,
             steps_per_s=done / loop_s if loop_s > 0 else math.nan,
             round_trips=self.round_trips, round_trips_per_step=self.round_trips / max(done, 1),
+            window_fallbacks=loop.fallbacks if loop is not None else 0,
             failed_step=failed_step, subsystem=culprit,
             config=self.config.model_dump(mode="json", by_alias=True),
         )
         write_summary(out_dir / "summary.json", summary)
+        if monitor is not None:
+            monitor.status({"run_id": self.run_id, "status": status, "step": done, "steps_planned": N,
+                            "message": message, "late_max_abs_g": _finite_or_none(stats.late_g),
+                            "final_z": summary.final_z})
         return summary
+
+
+def _finite_or_none(v: float) -> float | None:
+    return v if math.isfinite(v) else None
 
 
 def _advice(co: Any) -> str:
@@ -255,6 +282,16 @@ class _Loop:
         self.s = np.zeros(len(plan.boundary))
         self.g = np.zeros(len(plan.boundary))
         self._check_finite(self.d, None, "initial derivatives", 0)
+        # window form: which subsystems can get one (inputs from z alone, at most 8 boundary variables)
+        self.window_mode = settings.zquery == "window"
+        self.window_tol, self.window_samples = settings.window_tol, settings.window_max_samples
+        self.window_growth = settings.window_growth
+        self.windowed = [sp for sp in self.queried if self.window_mode and not np.any(sp.Gy)
+                         and 1 <= len(sp.fd_columns) <= 8]
+        self.windows: dict[str, tuple[FloatArray, FloatArray, FloatArray, tuple[int, ...]]] = {}
+        self.recent_dz: list[FloatArray] = []
+        self.cap = np.full(len(plan.boundary), self.n * self.eps0)  # widest window that fitted lately
+        self.fallbacks = 0
 
     # values -----------------------------------------------------------------------------------------
     def _outputs(self) -> FloatArray:
@@ -307,23 +344,100 @@ class _Loop:
                 for a, col in enumerate(sp.fd_columns):
                     dTdz[sp.out_slice, col] = (vals[1 + 2 * a] - vals[2 + 2 * a]) / (2.0 * h[col])
 
-    def _query(self, z: FloatArray, jacobian: bool, y: FloatArray) -> FloatArray | None:
-        """One round trip of z-queries to every queried subsystem at the current state."""
+    def _query(self, z: FloatArray, jacobian: bool, y: FloatArray,
+               only: list[SubsystemPlan] | None = None, rewindow: bool = False) -> FloatArray | None:
+        """One round trip of z-queries to the queried subsystems (or ``only`` those) at the current state.
+
+        With ``rewindow`` the subsystems that take windows are also asked for a new window around z.
+        """
         h = fd_steps(z, self.fd)
         dTdz = np.zeros((len(self.T), len(z))) if jacobian else None
-        if not self.queried:
+        targets = self.queried if only is None else only
+        if not targets:
             return dTdz
+        windowed = {sp.name for sp in self.windowed} if rewindow else set()
+        w = self._halfwidths(z) if windowed else None
         requests = {sp.name: TopRequest(run_id=self.co.run_id, state=self.state,
                                         points=self._stencil(sp, z, y, jacobian, h),
-                                        jacobian=jacobian and sp.analytic)
-                    for sp in self.queried}
+                                        jacobian=jacobian and sp.analytic,
+                                        window=self._window_spec(sp, z, y, w) if sp.name in windowed else None)
+                    for sp in targets}
         replies = self.co._exchange("top", requests, self.state)
-        for sp in self.queried:
+        for sp in targets:
             rep: TopReply = replies[sp.name]
             if rep.state != self.state:
                 raise SubsystemError(f"subsystem {sp.name} answered for state {rep.state}, not {self.state}",
                                      subsystem=sp.name, step=self.state, code="wrong_state")
             self._absorb(sp, rep.top, rep.jacobian, jacobian, h, dTdz, self.state)
+            if sp.name in windowed:
+                assert w is not None
+                self._take_window(sp, rep.window, z, w, self.state)
+        return dTdz
+
+    # window form ------------------------------------------------------------------------------------
+    def _halfwidths(self, z: FloatArray) -> FloatArray:
+        """Half-width of the window per boundary variable: the reachable n*eps0, or less after calm steps."""
+        reach = np.full(len(z), self.n * self.eps0)
+        w = reach
+        if self.recent_dz:
+            moved = np.max(np.abs(np.array(self.recent_dz)), axis=0)
+            floor = 1e-3 * np.maximum(1.0, np.abs(z))
+            w = np.minimum(reach, np.maximum(self.window_growth * moved, floor))
+        return np.minimum(w, self.cap)
+
+    def _window_spec(self, sp: SubsystemPlan, z: FloatArray, y: FloatArray, w: FloatArray) -> WindowSpec:
+        axes = [(sp.Gz[:, col] * w[col]).tolist() for col in sp.fd_columns]
+        return WindowSpec(center=self._inputs(sp, z, y).tolist(), axes=axes, tol=self.window_tol,
+                          max_samples=self.window_samples)
+
+    def _take_window(self, sp: SubsystemPlan, fit: WindowFit | None, z: FloatArray, w: FloatArray,
+                     step: int) -> bool:
+        """Keep a converged window of subsystem ``sp``; False when it must be queried exactly instead."""
+        self.windows.pop(sp.name, None)
+        if fit is None or not fit.converged:
+            # too wide for the sample budget (or a pole inside): narrower windows from now on
+            self.cap[list(sp.fd_columns)] = np.minimum(self.cap[list(sp.fd_columns)], w[list(sp.fd_columns)] / 2)
+            return False
+        self.cap[list(sp.fd_columns)] = np.minimum(self.n * self.eps0, 2.0 * self.cap[list(sp.fd_columns)])
+        p_j = len(sp.fd_columns)
+        shape = (len(sp.outputs), *((fit.degree + 1,) * p_j))
+        coeffs = np.asarray(fit.coefficients, dtype=float)
+        if coeffs.size != int(np.prod(shape)):
+            raise SubsystemError(f"subsystem {sp.name} returned {coeffs.size} window coefficients, expected "
+                                 f"{int(np.prod(shape))}", subsystem=sp.name, step=step, code="bad_size")
+        self._check_finite(coeffs, sp, "the window series of y^(q)", step)
+        cols = sp.fd_columns
+        self.windows[sp.name] = (coeffs.reshape(shape), z[list(cols)].copy(), w[list(cols)].copy(), cols)
+        return True
+
+    def _from_window(self, sp: SubsystemPlan, z: FloatArray, dTdz: FloatArray | None) -> bool:
+        """T (and dT/dz) of ``sp`` at z from its window; False if z lies outside it."""
+        win = self.windows.get(sp.name)
+        if win is None:
+            return False
+        coeffs, center, half, cols = win
+        theta = (z[list(cols)] - center) / half
+        if np.any(np.abs(theta) > 1.0 + 1e-12):
+            return False
+        value, grad = chebyshev.evaluate(coeffs, theta)
+        self.T[sp.out_slice] = value
+        if dTdz is not None:
+            dTdz[sp.out_slice] = 0.0
+            for a, col in enumerate(cols):
+                dTdz[sp.out_slice, col] = grad[:, a] / half[a]
+        return True
+
+    def _values_at(self, z: FloatArray, jacobian: bool, y: FloatArray) -> FloatArray | None:
+        """T (and dT/dz) at z: from windows where z lies inside them, one exact round trip for the rest."""
+        dTdz = np.zeros((len(self.T), len(z))) if jacobian else None
+        exact = [sp for sp in self.queried if not self._from_window(sp, z, dTdz)]
+        if exact:
+            if self.windows:
+                self.fallbacks += 1
+            got = self._query(z, jacobian, y, exact, rewindow=True)
+            if dTdz is not None and got is not None:
+                for sp in exact:
+                    dTdz[sp.out_slice] = got[sp.out_slice]
         return dTdz
 
     # phases -----------------------------------------------------------------------------------------
@@ -342,13 +456,16 @@ class _Loop:
         h = fd_steps(z, self.fd)
         # A: every subsystem steps with z_k held. Those whose inputs depend on z alone also evaluate y^(q)
         # at the new state for z_k (and its stencil) in the same round trip.
-        early = {sp.name for sp in self.queried if not np.any(sp.Gy)}
+        w = self._halfwidths(z)
+        windowed = {sp.name for sp in self.windowed}
+        early = {sp.name for sp in self.queried if not np.any(sp.Gy) and sp.name not in windowed}
         requests = {}
         for sp in plan.subsystems:
             pts = self._stencil(sp, z, y, True, h) if sp.name in early else []
+            spec = self._window_spec(sp, z, y, w) if sp.name in windowed else None
             requests[sp.name] = StepRequest(run_id=co.run_id, step=k, t=k * self.dt, dt=self.dt,
                                             inputs=self._inputs(sp, z, y).tolist(), points=pts,
-                                            jacobian=bool(pts) and sp.analytic)
+                                            jacobian=bool(pts) and sp.analytic, window=spec)
         replies = co._exchange("step", requests, k)
         self.state = k + 1
         for sp in plan.subsystems:
@@ -366,17 +483,22 @@ class _Loop:
             self.d[sp.d_slice] = dvals
         # B: s and J at (x_{k+1}, z_k), then n fast iterations
         dTdz = np.zeros((len(self.T), len(z)))
+        later = []
         for sp in self.queried:
+            rep = replies[sp.name]
             if sp.name in early:
-                rep = replies[sp.name]
                 self._absorb(sp, rep.top, rep.jacobian, True, h, dTdz, k)
+            elif not (sp.name in windowed and self._take_window(sp, rep.window, z, w, k)
+                      and self._from_window(sp, z, dTdz)):
+                later.append(sp)
         y_links = self._outputs()
-        if len(early) < len(self.queried):
-            late = self._query(z, True, y_links)
+        if later:
+            if windowed:
+                self.fallbacks += 1
+            late = self._query(z, True, y_links, later, rewindow=True)
             assert late is not None
-            for sp in self.queried:
-                if sp.name not in early:
-                    dTdz[sp.out_slice] = late[sp.out_slice]
+            for sp in later:
+                dTdz[sp.out_slice] = late[sp.out_slice]
         s_free = self.maps.s_free(self.d)
         St, Sz = self.maps.St, self.maps.Sz
         s = s_free + St @ self.T + Sz @ z
@@ -386,7 +508,7 @@ class _Loop:
         J = self.maps.jacobian(dTdz)
 
         def oracle(zeta: FloatArray, jacobian: bool) -> tuple[FloatArray, FloatArray | None]:
-            d = self._query(zeta, jacobian, y_links)
+            d = self._values_at(zeta, jacobian, y_links)
             return s_free + St @ self.T + Sz @ zeta, (self.maps.jacobian(d) if d is not None else None)
 
         try:
@@ -397,4 +519,5 @@ class _Loop:
         self.s = res.s
         self.g = self.maps.g(self.d, self.T, res.z)
         self.y = self._outputs()
+        self.recent_dz = (self.recent_dz + [res.z - z])[-3:]
         return res.z, res.remnant

@@ -88,6 +88,7 @@ class RunSummary:
     steps_per_s: float
     round_trips: int
     round_trips_per_step: float
+    window_fallbacks: int = 0  # round trips of exact z-queries made because a window did not serve
     failed_step: int | None = None
     subsystem: str | None = None
     config: dict[str, Any] = field(default_factory=dict)

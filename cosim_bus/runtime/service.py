@@ -12,8 +12,11 @@ import math
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
+import numpy as np
+
 from .. import PROTOCOL_VERSION, __version__
 from ..errors import ProtocolError
+from ..numerics.chebyshev import fit_adaptive
 from ..protocol import (
     Capabilities,
     DescribeReply,
@@ -25,6 +28,8 @@ from ..protocol import (
     StepRequest,
     TopReply,
     TopRequest,
+    WindowFit,
+    WindowSpec,
     decode,
     encode,
 )
@@ -149,13 +154,18 @@ class SubsystemService:
             return self._last_step[2]  # a retried request: answer from cache, never step twice
         if req.step != self._state:
             raise _Refused("out_of_order", f"expected step {self._state}, got step {req.step}")
+        if not _finite([req.t, req.dt]):
+            raise _Refused("non_finite", f"t = {req.t!r} and dt = {req.dt!r} must both be finite")
         u = self._input_map(req.inputs, "inputs")
         points = [self._input_map(p, f"points[{i}]") for i, p in enumerate(req.points)]
+        if req.window is not None:
+            self._check_window(req.window)
         sub.step(float(req.t), float(req.dt), u)
         self._state += 1
         top, jac = self._evaluate(sub, points, req.jacobian)
+        window = self._fit_window(sub, req.window) if req.window is not None else None
         reply = encode(StepReply(run_id=req.run_id, subsystem=self.name, step=req.step,
-                                 derivatives=self._derivatives(), top=top, jacobian=jac))
+                                 derivatives=self._derivatives(), top=top, jacobian=jac, window=window))
         self._last_step = (req.run_id, req.step, reply)
         return reply
 
@@ -165,9 +175,34 @@ class SubsystemService:
         if req.state != self._state:
             raise _Refused("wrong_state", f"the subsystem is at state {self._state}, not {req.state}")
         points = [self._input_map(p, f"points[{i}]") for i, p in enumerate(req.points)]
+        if req.window is not None:
+            self._check_window(req.window)
         top, jac = self._evaluate(sub, points, req.jacobian)
+        window = self._fit_window(sub, req.window) if req.window is not None else None
         return encode(TopReply(run_id=req.run_id, subsystem=self.name, state=self._state, top=top,
-                               jacobian=jac))
+                               jacobian=jac, window=window))
+
+    # -- window form of the z-query -----------------------------------------------------------------
+    def _check_window(self, spec: WindowSpec) -> None:
+        n = len(self._inputs)
+        if len(spec.center) != n or any(len(a) != n for a in spec.axes):
+            raise _Refused("bad_size", f"the window's center and axes must hold {n} values each")
+        if not (_finite(spec.center) and all(_finite(a) for a in spec.axes)):
+            raise _Refused("non_finite", "the window holds a non-finite value")
+
+    def _fit_window(self, sub: Subsystem, spec: WindowSpec) -> WindowFit:
+        center = np.asarray(spec.center, dtype=float)
+        axes = np.asarray(spec.axes, dtype=float)
+        names = self._inputs
+
+        def f(theta: np.ndarray) -> np.ndarray:
+            rows = center + theta @ axes
+            return np.array([[float(_lookup(got, o, "top()")) for o in self._outputs]
+                             for got in (sub.top(dict(zip(names, r.tolist()))) for r in rows)])
+
+        fit = fit_adaptive(f, axes.shape[0], len(self._outputs), spec.tol, spec.max_samples)
+        return WindowFit(degree=fit.degree, coefficients=fit.coeffs.ravel().tolist(),
+                         error=fit.error.tolist(), converged=fit.converged, samples=fit.samples)
 
     # -- helpers -------------------------------------------------------------------------------------
     def _input_map(self, values: Sequence[float], what: str) -> dict[str, float]:

@@ -1,0 +1,155 @@
+"""Chebyshev representations of y^(q) over a window of trial inputs (the window form of the z-query).
+
+A subsystem samples y^(q) on a tensor grid of Chebyshev points of the second kind over the window
+theta in [-1, 1]^p (theta maps affinely to the inputs), doubling the degree until the coefficient tail
+says the interpolant is accurate to ``tol``; the nodes are nested, so each doubling reuses every earlier
+sample. The coordinator evaluates the series and its gradient at trial points locally.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["nodes", "coefficients", "evaluate", "tail_error", "ChebFit", "fit_adaptive"]
+
+FloatArray = NDArray[np.float64]
+
+
+def nodes(d: int) -> FloatArray:
+    """Chebyshev points of the second kind, x_j = cos(pi j / d), j = 0..d (x_0 = 1, x_d = -1)."""
+    if d == 0:
+        return np.zeros(1)
+    return np.cos(np.pi * np.arange(d + 1) / d)
+
+
+def _coeffs_1d(values: FloatArray, axis: int) -> FloatArray:
+    """Coefficients along ``axis`` from samples at :func:`nodes` (a DCT-I through the FFT)."""
+    v = np.moveaxis(values, axis, -1)
+    d = v.shape[-1] - 1
+    if d == 0:
+        return np.moveaxis(v.copy(), -1, axis)
+    ext = np.concatenate([v, v[..., -2:0:-1]], axis=-1)
+    c = np.real(np.fft.rfft(ext, axis=-1))[..., : d + 1] / d
+    c[..., 0] /= 2.0
+    c[..., d] /= 2.0
+    return np.moveaxis(c, -1, axis)
+
+
+def coefficients(values: FloatArray) -> FloatArray:
+    """Tensor Chebyshev coefficients from samples on the grid of :func:`nodes`.
+
+    Parameters
+    ----------
+    values : (n_out, d_1 + 1, ..., d_p + 1) array
+        Samples, axis i + 1 running over the nodes of dimension i.
+    """
+    c = np.asarray(values, dtype=float)
+    for axis in range(1, c.ndim):
+        c = _coeffs_1d(c, axis)
+    return c
+
+
+def _basis(d: int, theta: float) -> tuple[FloatArray, FloatArray]:
+    """T_k(theta) and T_k'(theta) for k = 0..d, with theta in [-1, 1]."""
+    k = np.arange(d + 1, dtype=float)
+    th = min(1.0, max(-1.0, float(theta)))
+    if abs(th) > 1.0 - 1e-12:
+        sign = 1.0 if th > 0 else -1.0
+        return sign**k, sign ** (k + 1) * k * k
+    phi = np.arccos(th)
+    return np.cos(k * phi), k * np.sin(k * phi) / np.sin(phi)
+
+
+def evaluate(coeffs: FloatArray, theta: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Values (n_out,) and gradient (n_out, p) of the series at one point theta (p,) in [-1, 1]^p."""
+    theta = np.atleast_1d(np.asarray(theta, dtype=float))
+    p = coeffs.ndim - 1
+    bases = [_basis(coeffs.shape[i + 1] - 1, theta[i]) for i in range(p)]
+    value = coeffs
+    for i in range(p):  # contract the last remaining grid axis each time
+        value = value @ bases[p - 1 - i][0]
+    grad = np.empty((coeffs.shape[0], p))
+    for j in range(p):
+        g = coeffs
+        for i in range(p):
+            axis_dim = p - 1 - i
+            g = g @ (bases[axis_dim][1] if axis_dim == j else bases[axis_dim][0])
+        grad[:, j] = g
+    return value, grad
+
+
+def tail_error(coeffs: FloatArray) -> FloatArray:
+    """Error estimate per output: twice the largest coefficient in the top half of degrees of any axis.
+
+    For an analytic function the coefficients decay geometrically, so the truncation error is of the
+    order of the last coefficients; a function that is exactly a low-degree polynomial gives ~0.
+    """
+    n_out, p = coeffs.shape[0], coeffs.ndim - 1
+    est = np.zeros(n_out)
+    for axis in range(1, p + 1):
+        d = coeffs.shape[axis] - 1
+        if d < 2:
+            continue
+        tail = np.take(coeffs, np.arange(d // 2 + 1, d + 1), axis=axis)
+        est = np.maximum(est, 2.0 * np.max(np.abs(tail.reshape(n_out, -1)), axis=1))
+    return est
+
+
+@dataclass(frozen=True)
+class ChebFit:
+    """An adaptive fit: coefficients (n_out, d+1, ..., d+1), the estimate per output, and its cost."""
+
+    coeffs: FloatArray
+    degree: int
+    error: FloatArray
+    converged: bool
+    samples: int
+
+
+def fit_adaptive(f: Callable[[FloatArray], FloatArray], p: int, n_out: int, tol: float,
+                 max_samples: int, start_degree: int = 4) -> ChebFit:
+    """Fit f over [-1, 1]^p, doubling the degree from ``start_degree`` until converged.
+
+    Parameters
+    ----------
+    f : callable
+        ``f(theta)`` with theta (m, p) returns values (m, n_out).
+    tol : float
+        Accepted error per output: ``error <= tol * max(1, max |values|)``.
+    max_samples : int
+        No grid larger than this is sampled; the last fit is returned with ``converged=False``.
+    """
+    d = max(1, start_degree)
+    if (d + 1) ** p > max_samples:
+        d = max(1, int(max_samples ** (1.0 / p)) - 1)
+    grid: FloatArray | None = None
+    samples = 0
+    fit: ChebFit | None = None
+    while True:
+        x = nodes(d)
+        shape = (d + 1,) * p
+        new = np.empty((n_out, *shape))
+        mask = np.ones(shape, dtype=bool)
+        if grid is not None:  # the previous grid is every other node of this one
+            old = tuple(slice(0, d + 1, 2) for _ in range(p))
+            new[(slice(None), *old)] = grid
+            mask[old] = False
+        idx = np.argwhere(mask)
+        if len(idx):
+            pts = x[idx]
+            vals = np.asarray(f(pts), dtype=float).reshape(len(idx), n_out)
+            samples += len(idx)
+            new[(slice(None), *idx.T)] = vals.T
+        grid = new
+        c = coefficients(grid)
+        err = tail_error(c)
+        scale = np.maximum(1.0, np.max(np.abs(grid.reshape(n_out, -1)), axis=1))
+        ok = bool(np.all(np.isfinite(c)) and np.all(err <= tol * scale))
+        fit = ChebFit(coeffs=c, degree=d, error=err, converged=ok, samples=samples)
+        if ok or (2 * d + 1) ** p > max_samples or not np.all(np.isfinite(c)):
+            return fit
+        d *= 2

@@ -1,0 +1,202 @@
+"""Processes on the bus: a supplier's service, the coordinator against running services, and the
+embedded default that starts a router, one process per subsystem and the coordinator on this machine.
+
+The embedded run starts each subsystem with the very ``cosim serve`` command a supplier runs on their own
+machine, so what is tested locally is what runs remotely.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from ..config import SystemFile
+from ..errors import ConfigError, SubsystemUnavailable
+from ..transport.zenoh_bus import (
+    BusOptions,
+    RunMonitor,
+    ServiceHost,
+    ZenohTransport,
+    open_session,
+    send_stop,
+    wait_for_subsystems,
+)
+from .coordinator import Coordinator, Progress, new_run_id
+from .loader import load_class
+from .results import RunSummary
+from .service import SubsystemService
+
+__all__ = ["serve", "coordinate", "run_embedded", "free_port", "DEFAULT_RUN"]
+
+#: The run id services and coordinator use when none is given.
+DEFAULT_RUN = "default"
+
+Report = Callable[[str], None]
+
+
+def _quiet(_: str) -> None:
+    pass
+
+
+def serve(target: str, name: str, run_id: str, bus: BusOptions, *, publish: bool = True,
+          report: Report = print) -> int:
+    """Serve the class named by ``target`` as subsystem ``name`` until stopped (stop message or signal)."""
+    cls = load_class(target, Path.cwd(), field="TARGET")
+    service = SubsystemService(cls, name)
+    session = open_session(bus)
+    with session, ServiceHost(session, service, run_id, publish=publish) as host:
+        def on_signal(signum: int, _frame: Any) -> None:
+            host.stop()
+
+        signal.signal(signal.SIGTERM, on_signal)
+        signal.signal(signal.SIGINT, on_signal)
+        report(f"cosim serve: {name} = {target} on run {run_id!r} ({bus.describe()}); waiting for requests")
+        while not host.wait(0.5):
+            pass
+    report(f"cosim serve: {name} stopped after {service.served} requests")
+    return 0
+
+
+def coordinate(system: SystemFile, bus: BusOptions, run_id: str, out_dir: Path, *, wait: float = 10.0,
+               timeout: float = 10.0, progress: Progress | None = None, report: Report = _quiet,
+               stop_services: bool = False, session: Any = None,
+               abort: Callable[[], str | None] | None = None) -> tuple[Coordinator, RunSummary]:
+    """Run the coordinator (BCC) against services already on the bus.
+
+    Waits up to ``wait`` seconds for every subsystem's liveliness token, handshakes, runs, and (with
+    ``stop_services``) tells the services to stop at the end.
+
+    Raises
+    ------
+    SubsystemUnavailable
+        Naming the subsystems still missing after ``wait`` seconds (before step 0).
+    ConfigError
+        When a subsystem's description does not fit the system file (before step 0).
+    """
+    names = [s.name for s in system.config.subsystems]
+    own = session is None
+    session = session if session is not None else open_session(bus)
+    try:
+        report(f"  joined the bus ({bus.describe()}); looking for {', '.join(names)} on run {run_id!r}")
+        found = wait_for_subsystems(session, run_id, names, wait, report, abort=abort)
+        missing = [n for n in names if n not in found]
+        if missing:
+            hints = "; ".join(
+                f"cosim serve {system.config.subsystem(n).source} --name {n} --run {run_id}"
+                + (f" --connect {bus.connect[0]}" if bus.connect else "") for n in missing)
+            raise SubsystemUnavailable(
+                f"subsystem{'s' if len(missing) > 1 else ''} {', '.join(missing)} not found on run {run_id!r} "
+                f"after {wait:g} s (found: {', '.join(sorted(found)) or 'none'}). Start "
+                f"{'them' if len(missing) > 1 else 'it'} with: {hints}", subsystem=missing[0])
+        transport = ZenohTransport(session, run_id, names, timeout)
+        co = Coordinator(system.config, transport, run_id=run_id, transport_name="zenoh")
+        for attempt in range(5):  # a token can arrive just before its queryables are routable
+            try:
+                co.handshake()
+                break
+            except SubsystemUnavailable:
+                if attempt == 4:
+                    raise
+                time.sleep(0.1 * 2**attempt)
+        assert co.plan is not None
+        monitor = RunMonitor(session, run_id, co.plan.columns())
+        try:
+            summary = co.run(out_dir, progress, monitor)
+        finally:
+            monitor.close()
+            if stop_services:
+                send_stop(session, run_id)
+            transport.close()
+        return co, summary
+    finally:
+        if own:
+            session.close()
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    """A TCP port free on ``host`` right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+def _absolute_target(source: str, base_dir: Path) -> str:
+    location, _, cls = source.rpartition(":")
+    if location.endswith(".py") or "/" in location or "\\" in location:
+        path = Path(location)
+        return f"{(path if path.is_absolute() else base_dir / path).resolve()}:{cls}"
+    return source
+
+
+def run_embedded(system: SystemFile, out_dir: Path, *, wait: float = 30.0, timeout: float = 10.0,
+                 progress: Progress | None = None, report: Report = _quiet,
+                 child_mode: str = "client") -> tuple[Coordinator, RunSummary]:
+    """The one-machine default: the coordinator's session is the router, each subsystem a child process.
+
+    Each child runs ``cosim serve TARGET --name NAME --run RUN --connect tcp/127.0.0.1:PORT``; its output
+    goes to ``out_dir/logs/NAME.log``. Every child is stopped at the end (stop message, then SIGTERM, then
+    SIGKILL), by its PID.
+    """
+    for s in system.config.subsystems:  # fail fast, before any process starts
+        load_class(s.source, system.base_dir, field=f"subsystem.{s.name}.source")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    logs = out_dir / "logs"
+    logs.mkdir(exist_ok=True)
+    run_id = new_run_id()
+    locator = f"tcp/127.0.0.1:{free_port()}"
+    bus = BusOptions(mode="router", listen=(locator,))
+    session = open_session(bus)
+    children: list[tuple[str, subprocess.Popen[bytes], Path]] = []
+    try:
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        for s in system.config.subsystems:
+            log_path = logs / f"{s.name}.log"
+            cmd = [sys.executable, "-m", "cosim_bus.cli", "serve", _absolute_target(s.source, system.base_dir),
+                   "--name", s.name, "--run", run_id, "--connect", locator, "--mode", child_mode]
+            with open(log_path, "wb") as log:
+                proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                                        env=env, cwd=system.base_dir)
+            children.append((s.name, proc, log_path))
+        report(f"  router on {locator}; started " +
+               ", ".join(f"{n} (pid {p.pid})" for n, p, _ in children))
+
+        def abort() -> str | None:
+            for name, proc, log_path in children:
+                if proc.poll() is not None:
+                    tail = log_path.read_text(errors="replace").strip().splitlines()[-5:]
+                    return (f"the service process of {name} exited with code {proc.returncode} before "
+                            f"the run started; its log {log_path} ends with:\n    " + "\n    ".join(tail))
+            return None
+
+        return coordinate(system, bus, run_id, out_dir, wait=wait, timeout=timeout, progress=progress,
+                          report=report, stop_services=True, session=session, abort=abort)
+    finally:
+        _reap(children)
+        session.close()
+
+
+def _reap(children: list[tuple[str, subprocess.Popen[bytes], Path]], grace: float = 3.0) -> None:
+    deadline = time.monotonic() + grace
+    for _, proc, _ in children:
+        try:
+            proc.wait(max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            proc.terminate()
+    for _, proc, _ in children:
+        try:
+            proc.wait(2.0)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def config_error_source(exc: ConfigError, source: str) -> ConfigError:
+    """The same problems, attributed to ``source``."""
+    return ConfigError(exc.problems, source=source)

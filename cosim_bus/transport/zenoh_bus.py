@@ -1,0 +1,353 @@
+"""The Eclipse Zenoh bus: the only module of cosim-bus that imports ``zenoh``.
+
+* :func:`open_session` opens a session from :class:`BusOptions` (mode, connect, listen, a JSON5 config file,
+  multicast scouting off unless asked for) and turns Zenoh's errors into :class:`TransportError`.
+* :class:`ServiceHost` puts a :class:`SubsystemService` on the bus: queryables for describe, step and top, a
+  liveliness token, and a publication of every step reply.
+* :class:`ZenohTransport` is the coordinator's side of the transport interface: one querier per subsystem
+  and phase; a phase's requests go out at once and every reply is counted (a vanished queryable answers
+  with zero replies and no error, so silence is detected, not assumed).
+* :class:`RunMonitor` publishes the coordinator's status and rows; :func:`wait_for_subsystems` watches the
+  liveliness tokens at start-up.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import zenoh
+
+from ..errors import SubsystemError, SubsystemUnavailable, TransportError
+from ..protocol import keys
+from ..runtime.service import SubsystemService
+from .base import Phase
+
+__all__ = ["BusOptions", "open_session", "ServiceHost", "ZenohTransport", "RunMonitor",
+           "wait_for_subsystems", "send_stop", "watch_run"]
+
+
+@dataclass(frozen=True)
+class BusOptions:
+    """How to join the bus; each field maps onto the Zenoh configuration as in zenoh's own tools."""
+
+    mode: str | None = None  # peer | client | router; None: the config file's or Zenoh's default (peer)
+    connect: tuple[str, ...] = ()
+    listen: tuple[str, ...] = ()
+    config_file: str | None = None
+    multicast: bool = False
+    extra: tuple[tuple[str, Any], ...] = field(default=())  # (json5 path, value) pairs
+
+    def describe(self) -> str:
+        parts = [f"mode {self.mode or 'peer'}"]
+        if self.connect:
+            parts.append(f"connect {', '.join(self.connect)}")
+        if self.listen:
+            parts.append(f"listen {', '.join(self.listen)}")
+        if self.config_file:
+            parts.append(f"config {self.config_file}")
+        return "; ".join(parts)
+
+
+def zenoh_config(opts: BusOptions) -> zenoh.Config:
+    """The Zenoh configuration for ``opts`` (flags override the config file)."""
+    try:
+        conf = zenoh.Config.from_file(opts.config_file) if opts.config_file else zenoh.Config()
+        if opts.mode:
+            conf.insert_json5("mode", json.dumps(opts.mode))
+        if opts.connect:
+            conf.insert_json5("connect/endpoints", json.dumps(list(opts.connect)))
+        if opts.listen:
+            conf.insert_json5("listen/endpoints", json.dumps(list(opts.listen)))
+        conf.insert_json5("scouting/multicast/enabled", json.dumps(bool(opts.multicast)))
+        # Shared memory gives no gain here and misbehaves under CPU stalls.
+        conf.insert_json5("transport/shared_memory/enabled", "false")
+        for path, value in opts.extra:
+            conf.insert_json5(path, json.dumps(value))
+    except zenoh.ZError as exc:
+        raise TransportError(f"invalid Zenoh configuration ({opts.describe()}): {exc}") from exc
+    return conf
+
+
+def open_session(opts: BusOptions) -> zenoh.Session:
+    """Open a Zenoh session, or raise :class:`TransportError` saying what to check."""
+    conf = zenoh_config(opts)
+    try:
+        return zenoh.open(conf)
+    except zenoh.ZError as exc:
+        hint = ""
+        if opts.connect:
+            hint = (f" Is a router listening at {', '.join(opts.connect)}? Start one with "
+                    f"`cosim router --listen {opts.connect[0]}`, or check TLS certificates and credentials.")
+        elif opts.listen:
+            hint = f" Is {', '.join(opts.listen)} already in use?"
+        raise TransportError(f"cannot open a Zenoh session ({opts.describe()}): {exc}.{hint}") from exc
+
+
+class ServiceHost:
+    """Serve one subsystem on the bus until stopped.
+
+    Use as a context manager; :meth:`wait` blocks until a stop message for the run arrives, or
+    :meth:`stop` is called (e.g. from a signal handler).
+    """
+
+    def __init__(self, session: zenoh.Session, service: SubsystemService, run_id: str,
+                 publish: bool = True) -> None:
+        self.session = session
+        self.service = service
+        self.run_id = run_id
+        self.publish = publish
+        self._lock = threading.Lock()  # one request at a time: the subsystem has one state
+        self._stopped = threading.Event()
+        self._entities: list[Any] = []
+        self._publisher: Any = None
+
+    def __enter__(self) -> ServiceHost:
+        run, name = self.run_id, self.service.name
+        for phase in ("describe", "step", "top"):
+            self._entities.append(self.session.declare_queryable(keys.sub_key(run, name, phase),
+                                                                 self._handler(phase)))
+        if self.publish:
+            self._publisher = self.session.declare_publisher(
+                keys.sub_out(run, name), congestion_control=zenoh.CongestionControl.DROP)
+            self._entities.append(self._publisher)
+        self._entities.append(self.session.declare_subscriber(keys.ctl_stop(run), self._on_stop))
+        # the token last: when the coordinator sees it, the queryables are declared
+        self._entities.append(self.session.liveliness().declare_token(keys.sub_alive(run, name)))
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        for entity in reversed(self._entities):
+            try:
+                entity.undeclare()
+            except zenoh.ZError:
+                pass
+        self._entities.clear()
+
+    def _handler(self, phase: str) -> Callable[[zenoh.Query], None]:
+        key = keys.sub_key(self.run_id, self.service.name, phase)
+
+        def on_query(query: zenoh.Query) -> None:
+            payload = query.payload.to_bytes() if query.payload is not None else b""
+            with self._lock:
+                reply = self.service.handle(payload, expect=phase)
+            query.reply(key, reply)
+            query.drop()
+            if phase == "step" and self._publisher is not None:
+                self._publisher.put(reply)
+
+        return on_query
+
+    def _on_stop(self, sample: zenoh.Sample) -> None:
+        self._stopped.set()
+
+    def stop(self) -> None:
+        self._stopped.set()
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Block until stopped; True if stopped, False on timeout."""
+        return self._stopped.wait(timeout)
+
+
+class ZenohTransport:
+    """The coordinator's transport over Zenoh.
+
+    Parameters
+    ----------
+    session
+        An open session.
+    run_id
+        The run whose keys to use.
+    names
+        The subsystems of the system.
+    timeout
+        Seconds to wait for each reply; a subsystem that has not replied by then is unavailable.
+    """
+
+    def __init__(self, session: zenoh.Session, run_id: str, names: Iterable[str], timeout: float = 10.0) -> None:
+        self.session = session
+        self.run_id = run_id
+        self.timeout = timeout
+        self._queriers: dict[tuple[str, str], Any] = {}
+        for name in names:
+            for phase in ("describe", "step", "top"):
+                self._queriers[(name, phase)] = session.declare_querier(
+                    keys.sub_key(run_id, name, phase),
+                    target=zenoh.QueryTarget.ALL,
+                    consolidation=zenoh.ConsolidationMode.NONE,
+                    timeout=timeout,
+                )
+
+    def exchange(self, phase: Phase, requests: Mapping[str, bytes]) -> dict[str, bytes]:
+        try:
+            pending = {name: self._queriers[(name, phase)].get(payload=data) for name, data in requests.items()}
+        except KeyError as exc:
+            raise SubsystemUnavailable(f"subsystem {exc.args[0][0]} is not part of this run",
+                                       subsystem=str(exc.args[0][0])) from None
+        except zenoh.ZError as exc:
+            raise TransportError(f"the {phase} request could not be sent: {exc}") from exc
+        out: dict[str, bytes] = {}
+        missing: list[tuple[str, str]] = []
+        for name, handler in pending.items():
+            oks: list[bytes] = []
+            errors: list[str] = []
+            for reply in handler:
+                if reply.ok is not None:
+                    oks.append(reply.ok.payload.to_bytes())
+                elif reply.err is not None:
+                    errors.append(reply.err.payload.to_string())
+            if len(oks) == 1:
+                out[name] = oks[0]
+            elif len(oks) > 1:
+                raise SubsystemError(f"{len(oks)} services answer as subsystem {name} in run {self.run_id}: "
+                                     "stop the extra ones or give them another --name/--run",
+                                     subsystem=name, code="duplicate")
+            else:
+                why = (f"no reply within {self.timeout:g} s (hung or overloaded?)" if any("Timeout" in e
+                       for e in errors) else "no reply: the service is gone or was never reachable")
+                missing.append((name, why + (f" [{'; '.join(errors)}]" if errors and "Timeout" not in
+                                                 errors[0] else "")))
+        if missing:
+            text = "; ".join(f"subsystem {n}: {why}" for n, why in missing)
+            raise SubsystemUnavailable(f"{phase} request unanswered: {text}", subsystem=missing[0][0])
+        return out
+
+    def close(self) -> None:
+        for q in self._queriers.values():
+            try:
+                q.undeclare()
+            except zenoh.ZError:
+                pass
+        self._queriers.clear()
+
+
+def wait_for_subsystems(session: zenoh.Session, run_id: str, names: Sequence[str], timeout: float,
+                        report: Callable[[str], None] | None = None,
+                        abort: Callable[[], str | None] | None = None) -> set[str]:
+    """Wait until every subsystem's liveliness token is seen, or ``timeout`` seconds pass.
+
+    Returns the names found; ``report`` receives a line for each subsystem as it appears, and one line
+    every 2 s naming those still missing. ``abort`` is polled; a message from it ends the wait with
+    :class:`SubsystemUnavailable` (e.g. a child process that died).
+    """
+    wanted = set(names)
+    found: set[str] = set()
+    lock = threading.Lock()
+    all_found = threading.Event()
+
+    def on_sample(sample: zenoh.Sample) -> None:
+        name = keys.name_from_alive(str(sample.key_expr))
+        if sample.kind == zenoh.SampleKind.PUT and name in wanted:
+            with lock:
+                new = name not in found
+                found.add(name)
+                done = found >= wanted
+            if new and report:
+                report(f"  found subsystem {name}")
+            if done:
+                all_found.set()
+
+    sub = session.liveliness().declare_subscriber(keys.sub_alive_all(run_id), on_sample, history=True)
+    try:
+        deadline = time.monotonic() + timeout
+        next_report = time.monotonic() + 2.0
+        while not all_found.is_set():
+            left = deadline - time.monotonic()
+            if left <= 0:
+                break
+            if all_found.wait(min(0.25, left)):
+                break
+            if abort is not None:
+                why = abort()
+                if why:
+                    raise SubsystemUnavailable(why, subsystem="")
+            with lock:
+                missing = sorted(wanted - found)
+            if report and missing and time.monotonic() >= next_report:
+                next_report += 2.0
+                report(f"  waiting for {', '.join(missing)} on run {run_id} ...")
+    finally:
+        sub.undeclare()
+    with lock:
+        return set(found)
+
+
+def send_stop(session: zenoh.Session, run_id: str) -> None:
+    """Tell every service of the run to stop."""
+    session.put(keys.ctl_stop(run_id), b"stop", congestion_control=zenoh.CongestionControl.BLOCK)
+
+
+class RunMonitor:
+    """Publishes the coordinator's status and rows for ``cosim watch`` (best effort, batched)."""
+
+    def __init__(self, session: zenoh.Session, run_id: str, columns: Sequence[str], period: float = 0.2) -> None:
+        self.session = session
+        self.run_id = run_id
+        self.columns = list(columns)
+        self.period = period
+        self._status = session.declare_publisher(keys.bcc_key(run_id, "status"))
+        self._rows = session.declare_publisher(keys.bcc_key(run_id, "row"),
+                                               congestion_control=zenoh.CongestionControl.DROP)
+        self._token = session.liveliness().declare_token(keys.bcc_key(run_id, "alive"))
+        self._pending: list[list[float]] = []
+        self._last = 0.0
+        self._rows_seen = 0
+        self._info: dict[str, Any] = {}
+
+    def status(self, info: Mapping[str, Any]) -> None:
+        """Publish a status change (rows not yet sent go first, so a watcher sees them before the end)."""
+        self.flush()
+        self._info = dict(info)
+        self._status.put(json.dumps(self._info, default=str))
+
+    def row(self, values: Sequence[float], force: bool = False) -> None:
+        self._pending.append(list(values))
+        self._rows_seen += 1
+        now = time.monotonic()
+        if force or now - self._last >= self.period:
+            self.flush()
+            self._last = now
+            if self._info.get("status") == "running":
+                self._info["step"] = self._rows_seen - 1
+                self._status.put(json.dumps(self._info, default=str))
+
+    def flush(self) -> None:
+        if self._pending:
+            rows = [[v if v == v and abs(v) != float("inf") else None for v in r] for r in self._pending]
+            self._rows.put(json.dumps({"columns": self.columns, "rows": rows}))
+            self._pending = []
+
+    def close(self) -> None:
+        self.flush()
+        for e in (self._token, self._rows, self._status):
+            try:
+                e.undeclare()
+            except zenoh.ZError:
+                pass
+
+
+def watch_run(session: zenoh.Session, run_id: str, on_status: Callable[[dict[str, Any]], None],
+              on_rows: Callable[[dict[str, Any]], None]) -> list[Any]:
+    """Subscribe to a run's status and rows; returns the subscribers (undeclare them to stop)."""
+
+    def status_cb(sample: zenoh.Sample) -> None:
+        try:
+            on_status(json.loads(sample.payload.to_bytes()))
+        except ValueError:
+            pass
+
+    def rows_cb(sample: zenoh.Sample) -> None:
+        try:
+            on_rows(json.loads(sample.payload.to_bytes()))
+        except ValueError:
+            pass
+
+    return [session.declare_subscriber(keys.bcc_key(run_id, "status"), status_cb),
+            session.declare_subscriber(keys.bcc_key(run_id, "row"), rows_cb)]
