@@ -104,17 +104,9 @@ def cmd_run(args: argparse.Namespace) -> int:
             from .runtime.distributed import run_embedded
 
             say(f"cosim run {args.system}  (transport: zenoh, one process per subsystem)")
-            announced: list[bool] = []
-
-            def on_progress(done: int, total: int) -> None:
-                if not announced:
-                    announced.append(True)
-                progress(done, total)
-
-            co, summary = run_embedded(system, out, wait=args.wait, timeout=args.timeout,
-                                       progress=on_progress, report=say)
-            if not args.quiet:
-                _print_plan(co, cfg)
+            co, summary = run_embedded(system, out, wait=args.wait, timeout=args.timeout, progress=progress,
+                                       report=say, on_ready=None if args.quiet else
+                                       (lambda c: _print_plan(c, cfg)))
     except ConfigError as exc:
         raise ConfigError(exc.problems, source=args.system) from None
     return _finish(summary, out, not args.no_plots)
@@ -130,11 +122,10 @@ def cmd_coordinate(args: argparse.Namespace) -> int:
     try:
         co, summary = coordinate(system, _bus(args), args.run, out, wait=args.wait, timeout=args.timeout,
                                  progress=_ProgressLine(sys.stderr.isatty() and not args.quiet), report=say,
-                                 stop_services=args.stop_services)
+                                 stop_services=args.stop_services,
+                                 on_ready=None if args.quiet else (lambda c: _print_plan(c, system.config)))
     except ConfigError as exc:
         raise ConfigError(exc.problems, source=args.system) from None
-    if not args.quiet:
-        _print_plan(co, system.config)
     return _finish(summary, out, not args.no_plots)
 
 

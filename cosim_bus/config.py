@@ -237,13 +237,38 @@ def apply_overrides(raw: dict[str, Any], overrides: Iterable[str]) -> list[str]:
     return problems
 
 
+#: Models an entry can be validated as; pydantic names the member of a union in an error's location.
+_MODELS: dict[str, type[BaseModel]] = {m.__name__: m for m in (*_TABLES.values(), InputLink)}
+
+
+def _union_member(part: Any, node: Any) -> bool:
+    """Whether ``part`` of an error location is a union member pydantic inserted ("str", "InputLink")."""
+    if not isinstance(part, str) or (isinstance(node, dict) and part in node):
+        return False
+    return part in _MODELS or part in {"str", "int", "float", "bool"} or part.startswith(("list[", "dict["))
+
+
+def _fits(member: str, value: Any) -> bool:
+    """Whether the user wrote ``value`` in the shape of the union member (a table, an array, a value)."""
+    if member in _MODELS or member.startswith("dict["):
+        return isinstance(value, dict)
+    if member.startswith("list["):
+        return isinstance(value, list)
+    return not isinstance(value, dict | list)
+
+
 def _explain(exc: ValidationError, raw: dict[str, Any]) -> list[str]:
-    """Turn pydantic's errors into lines that name the field as the user wrote it."""
-    lines = []
+    """Turn pydantic's errors into lines that name the field as the user wrote it.
+
+    Where a value may take several shapes (``u = "z"`` or ``u = { from = ... }``), only the errors of the
+    shape the user wrote are kept.
+    """
+    entries: list[tuple[str, list[tuple[str, bool]]]] = []
     for err in exc.errors():
         loc = list(err["loc"])
         words: list[str] = []
-        table = ""
+        model: type[BaseModel] = SystemConfig  # the table the last key belongs to
+        unions: list[tuple[str, bool]] = []  # (where, does this member fit what the user wrote)
         node: Any = raw
         for i, part in enumerate(loc):
             if isinstance(part, int) and isinstance(node, list):
@@ -252,22 +277,33 @@ def _explain(exc: ValidationError, raw: dict[str, Any]) -> list[str]:
                 words.append(str(name) if isinstance(name, str) else f"#{part + 1}")
                 node = entry
                 continue
-            if i == 0:
-                table = str(part)
+            if _union_member(part, node):
+                unions.append((".".join(words), _fits(part, node)))
+                model = _MODELS.get(part, model)
+                continue
+            if i == 0 and i < len(loc) - 1:
+                model = _TABLES.get(str(part), model)
             words.append(str(part))
             node = node.get(part) if isinstance(node, dict) else None
         where = ".".join(words) or "(top level)"
         kind = err["type"]
         if kind == "extra_forbidden":
-            model = _TABLES.get(table if len(loc) > 1 else "")
-            allowed = ", ".join(f.alias or n for n, f in model.model_fields.items()) if model else ""
-            lines.append(f"{where}: unknown key" + (f"; allowed here: {allowed}" if allowed else ""))
+            allowed = ", ".join(f.alias or n for n, f in model.model_fields.items())
+            line = f"{where}: unknown key; allowed here: {allowed}"
         elif kind == "missing":
-            lines.append(f"{where}: required, but missing")
+            line = f"{where}: required, but missing"
         else:
             got = err.get("input")
             shown = "" if isinstance(got, dict | list) else f" (got {got!r})"
-            lines.append(f"{where}: {err['msg'].lower()}{shown}")
+            line = f"{where}: {err['msg'].lower()}{shown}"
+        entries.append((line, unions))
+    fitting = {where for _, unions in entries for where, fits in unions if fits}
+    lines: list[str] = []
+    for line, unions in entries:
+        if any(not fits and where in fitting for where, fits in unions):
+            continue  # the error of a shape the user did not write, where another shape fits
+        if line not in lines:
+            lines.append(line)
     return lines
 
 

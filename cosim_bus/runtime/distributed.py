@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from ..config import SystemFile
-from ..errors import ConfigError, SubsystemUnavailable
+from ..errors import SubsystemUnavailable
 from ..transport.zenoh_bus import (
     BusOptions,
     RunMonitor,
@@ -67,7 +67,8 @@ def serve(target: str, name: str, run_id: str, bus: BusOptions, *, publish: bool
 def coordinate(system: SystemFile, bus: BusOptions, run_id: str, out_dir: Path, *, wait: float = 10.0,
                timeout: float = 10.0, progress: Progress | None = None, report: Report = _quiet,
                stop_services: bool = False, session: Any = None,
-               abort: Callable[[], str | None] | None = None) -> tuple[Coordinator, RunSummary]:
+               abort: Callable[[], str | None] | None = None,
+               on_ready: Callable[[Coordinator], None] | None = None) -> tuple[Coordinator, RunSummary]:
     """Run the coordinator (BCC) against services already on the bus.
 
     Waits up to ``wait`` seconds for every subsystem's liveliness token, handshakes, runs, and (with
@@ -106,6 +107,8 @@ def coordinate(system: SystemFile, bus: BusOptions, run_id: str, out_dir: Path, 
                     raise
                 time.sleep(0.1 * 2**attempt)
         assert co.plan is not None
+        if on_ready is not None:
+            on_ready(co)
         monitor = RunMonitor(session, run_id, co.plan.columns())
         try:
             summary = co.run(out_dir, progress, monitor)
@@ -137,7 +140,8 @@ def _absolute_target(source: str, base_dir: Path) -> str:
 
 def run_embedded(system: SystemFile, out_dir: Path, *, wait: float = 30.0, timeout: float = 10.0,
                  progress: Progress | None = None, report: Report = _quiet,
-                 child_mode: str = "client") -> tuple[Coordinator, RunSummary]:
+                 child_mode: str = "client",
+                 on_ready: Callable[[Coordinator], None] | None = None) -> tuple[Coordinator, RunSummary]:
     """The one-machine default: the coordinator's session is the router, each subsystem a child process.
 
     Each child runs ``cosim serve TARGET --name NAME --run RUN --connect tcp/127.0.0.1:PORT``; its output
@@ -176,7 +180,8 @@ def run_embedded(system: SystemFile, out_dir: Path, *, wait: float = 30.0, timeo
             return None
 
         return coordinate(system, bus, run_id, out_dir, wait=wait, timeout=timeout, progress=progress,
-                          report=report, stop_services=True, session=session, abort=abort)
+                          report=report, stop_services=True, session=session, abort=abort,
+                          on_ready=on_ready)
     finally:
         _reap(children)
         session.close()
@@ -196,7 +201,3 @@ def _reap(children: list[tuple[str, subprocess.Popen[bytes], Path]], grace: floa
             proc.kill()
             proc.wait()
 
-
-def config_error_source(exc: ConfigError, source: str) -> ConfigError:
-    """The same problems, attributed to ``source``."""
-    return ConfigError(exc.problems, source=source)

@@ -1,0 +1,155 @@
+"""The paper's example over a real Zenoh bus: `cosim run` (embedded) and separate `cosim` commands.
+
+    coordinator (router) ── tcp/127.0.0.1:PORT ──┬── cosim serve paper_a.py:SubsystemA --name A
+                                                  └── cosim serve paper_b.py:SubsystemB --name B
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from cosim_bus.runtime.results import read_results
+
+from .conftest import COSIM, ROOT, Processes, cosim
+
+A = "services/paper_a.py:SubsystemA"
+B = "services/paper_b.py:SubsystemB"
+
+
+def results(path):
+    header, rows = read_results(path / "results.csv")
+    return header, np.array(rows)
+
+
+def run_case(case, out, *extra):
+    proc = cosim("run", f"examples/paper/{case}.toml", "--out", str(out), "--no-plots", *extra)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return proc
+
+
+@pytest.mark.parametrize("case", ["fig6a", "fig9b"])
+def test_zenoh_exact_equals_memory(case, tmp_path):
+    run_case(case, tmp_path / "mem", "--transport", "memory", "--set", "coordinator.zquery=exact")
+    proc = run_case(case, tmp_path / "bus", "--set", "coordinator.zquery=exact")
+    assert "(transport: zenoh, one process per subsystem)" in proc.stdout
+    assert "found subsystem A" in proc.stdout and "found subsystem B" in proc.stdout
+    h1, a = results(tmp_path / "mem")
+    h2, b = results(tmp_path / "bus")
+    assert h1 == h2 and a.shape == b.shape == (101, 7)
+    np.testing.assert_allclose(b, a, rtol=0, atol=1e-12, equal_nan=True)
+    summary = json.loads((tmp_path / "bus" / "summary.json").read_text())
+    assert summary["transport"] == "zenoh" and summary["status"] == "completed"
+    n = summary["config"]["coordinator"]["n"]
+    # exact form: the step carries the first z-query, then one round trip per fast iteration
+    assert summary["round_trips"] == 2 + 100 * (n + 1)
+
+
+def test_zenoh_window_agrees_with_exact(tmp_path):
+    run_case("fig6c", tmp_path / "exact", "--transport", "memory", "--set", "coordinator.zquery=exact")
+    proc = run_case("fig6c", tmp_path / "window")
+    assert "z-query window" in proc.stdout
+    _, a = results(tmp_path / "exact")
+    _, b = results(tmp_path / "window")
+    np.testing.assert_allclose(b, a, rtol=0, atol=1e-6, equal_nan=True)
+    summary = json.loads((tmp_path / "window" / "summary.json").read_text())
+    exact = json.loads((tmp_path / "exact" / "summary.json").read_text())
+    assert summary["round_trips"] < exact["round_trips"] / 4  # n = 10 fast iterations, mostly local
+
+
+def test_separate_commands(procs: Processes, router, tmp_path):
+    procs.start(["serve", A, "--name", "A", "--run", "sep", "--connect", router], "A")
+    procs.start(["serve", B, "--name", "B", "--run", "sep", "--connect", router], "B")
+    out = tmp_path / "out"
+    proc = cosim("coordinate", "examples/paper/fig9b.toml", "--connect", router, "--run", "sep",
+                 "--out", str(out), "--no-plots", "--set", "coordinator.zquery=exact", "--stop-services")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "found subsystem A" in proc.stdout
+    run_case("fig9b", tmp_path / "mem", "--transport", "memory", "--set", "coordinator.zquery=exact")
+    np.testing.assert_allclose(results(out)[1], results(tmp_path / "mem")[1], rtol=0, atol=1e-12,
+                               equal_nan=True)
+    for p in procs.procs[1:]:  # told to stop at the end of the run
+        assert p.wait(10) == 0
+    assert "A stopped after" in procs.log("A")
+
+
+def test_missing_subsystem_is_named(procs: Processes, router, tmp_path):
+    procs.start(["serve", A, "--name", "A", "--run", "miss", "--connect", router], "A")
+    proc = cosim("coordinate", "examples/paper/fig6a.toml", "--connect", router, "--run", "miss",
+                 "--out", str(tmp_path / "out"), "--wait", "3")
+    assert proc.returncode == 1
+    assert "subsystem B not found on run 'miss' after 3 s (found: A)" in proc.stderr
+    assert f"cosim serve ../../services/paper_b.py:SubsystemB --name B --run miss --connect {router}" in \
+        proc.stderr
+    assert not (tmp_path / "out" / "results.csv").exists()  # stopped before step 0
+
+
+def test_port_mismatch_stops_before_step_0(procs: Processes, router, tmp_path):
+    procs.start(["serve", A, "--name", "A", "--run", "pm", "--connect", router], "A")
+    procs.start(["serve", "services/lti.py:LTI", "--name", "B", "--run", "pm", "--connect", router], "B")
+    proc = cosim("coordinate", "examples/paper/fig6a.toml", "--connect", router, "--run", "pm",
+                 "--out", str(tmp_path / "out"), "--wait", "10")
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert "subsystem.B.parameters: LTI: x0 must hold 1 values, got 3" in proc.stderr
+    proc = cosim("coordinate", "examples/paper/fig6a.toml", "--connect", router, "--run", "pm",
+                 "--out", str(tmp_path / "out"), "--wait", "10", "--set", "subsystem.B.parameters.x0=[0.0]")
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert "subsystem.B.inputs.u: B has no input 'u' (inputs: u1)" in proc.stderr
+    assert "constraint.g.outputs: subsystem B has no output 'y' (outputs: y1)" in proc.stderr
+    assert not (tmp_path / "out" / "results.csv").exists()
+
+
+def test_protocol_mismatch_is_named(procs: Processes, router, tmp_path):
+    procs.start(["serve", A, "--name", "A", "--run", "pv", "--connect", router], "A")
+    old = subprocess.Popen([sys.executable, str(ROOT / "tests" / "bus" / "old_protocol.py"), B, "B", "pv",
+                            router], cwd=ROOT)
+    procs.procs.append(old)
+    proc = cosim("coordinate", "examples/paper/fig6a.toml", "--connect", router, "--run", "pv",
+                 "--out", str(tmp_path / "out"), "--wait", "10")
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert "subsystem.B: speaks protocol 99, the coordinator 1" in proc.stderr
+
+
+def test_service_survives_malformed_messages(procs: Processes, router):
+    import zenoh
+
+    from cosim_bus.protocol import DescribeReply, DescribeRequest, ErrorReply, decode, encode, keys
+    from cosim_bus.transport.zenoh_bus import BusOptions, ZenohTransport, open_session, wait_for_subsystems
+
+    procs.start(["serve", A, "--name", "A", "--run", "mal", "--connect", router], "A")
+    with open_session(BusOptions(mode="client", connect=(router,))) as s:
+        assert wait_for_subsystems(s, "mal", ["A"], 20) == {"A"}
+        garbage = [b"", b"\xff\x00garbage", encode(DescribeRequest(run_id="mal", subsystem="A"))[:-3],
+                   b"\x81\xa4kind\xa4step"]
+        for phase in ("describe", "step", "top"):
+            for payload in garbage:
+                replies = list(s.get(keys.sub_key("mal", "A", phase), payload=payload, timeout=5.0,
+                                     consolidation=zenoh.ConsolidationMode.NONE))
+                assert len(replies) == 1 and replies[0].ok is not None
+                err = decode(replies[0].ok.payload.to_bytes())
+                assert isinstance(err, ErrorReply) and err.code in ("malformed", "schema")
+        transport = ZenohTransport(s, "mal", ["A"], timeout=5.0)
+        reply = decode(transport.exchange("describe", {"A": encode(DescribeRequest(run_id="mal",
+                                                                                     subsystem="A"))})["A"])
+        assert isinstance(reply, DescribeReply) and reply.outputs[0].order == 2
+        transport.close()
+
+
+def test_watch_prints_live_status(procs: Processes, router, tmp_path):
+    procs.start(["serve", A, "--name", "A", "--run", "w1", "--connect", router], "A")
+    procs.start(["serve", B, "--name", "B", "--run", "w1", "--connect", router], "B")
+    watch = subprocess.Popen(COSIM + ["watch", "w1", "--connect", router, "--timeout", "60"], cwd=ROOT,
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    procs.procs.append(watch)
+    assert watch.stdout is not None
+    assert "waiting for status" in watch.stdout.readline()
+    proc = cosim("coordinate", "examples/paper/fig6a.toml", "--connect", router, "--run", "w1",
+                 "--out", str(tmp_path / "out"), "--no-plots", "--set", "run.t_end=50")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    out, _ = watch.communicate(timeout=30)
+    assert "[running] step 0/500" in out
+    assert "[completed] step 500/500: completed 500 steps" in out
