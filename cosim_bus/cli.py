@@ -50,7 +50,8 @@ def _bus(args: argparse.Namespace, mode: str | None = None) -> Any:
     from .transport.zenoh_bus import BusOptions
 
     return BusOptions(mode=args.mode or mode, connect=tuple(args.connect), listen=tuple(args.listen),
-                      config_file=args.config, multicast=args.multicast_scouting)
+                      config_file=args.config, multicast=args.multicast_scouting,
+                      retry=getattr(args, "router_wait", 0.0))
 
 
 def _print_plan(co: Any, cfg: Any) -> None:
@@ -223,6 +224,8 @@ def build_parser() -> argparse.ArgumentParser:
         g.add_argument("-c", "--config", metavar="FILE", help="a Zenoh JSON5 configuration file")
         g.add_argument("--multicast-scouting", action="store_true",
                        help="discover peers by multicast (off unless given)")
+        g.add_argument("--router-wait", type=float, default=30.0, metavar="S",
+                       help="in client mode, keep trying to reach the router for S seconds (default 30)")
 
     def system_flags(p: argparse.ArgumentParser) -> None:
         p.add_argument("system", metavar="SYSTEM.toml")

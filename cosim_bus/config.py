@@ -295,7 +295,8 @@ def _explain(exc: ValidationError, raw: dict[str, Any]) -> list[str]:
         else:
             got = err.get("input")
             shown = "" if isinstance(got, dict | list) else f" (got {got!r})"
-            line = f"{where}: {err['msg'].lower()}{shown}"
+            msg = err["msg"]  # lower-case only its first letter: it may quote a pattern
+            line = f"{where}: {msg[:1].lower()}{msg[1:]}{shown}"
         entries.append((line, unions))
     fitting = {where for _, unions in entries for where, fits in unions if fits}
     lines: list[str] = []

@@ -50,7 +50,7 @@ def serve(target: str, name: str, run_id: str, bus: BusOptions, *, publish: bool
     """Serve the class named by ``target`` as subsystem ``name`` until stopped (stop message or signal)."""
     cls = load_class(target, Path.cwd(), field="TARGET")
     service = SubsystemService(cls, name)
-    session = open_session(bus)
+    session = open_session(bus, report)
     with session, ServiceHost(session, service, run_id, publish=publish) as host:
         def on_signal(signum: int, _frame: Any) -> None:
             host.stop()
@@ -83,7 +83,7 @@ def coordinate(system: SystemFile, bus: BusOptions, run_id: str, out_dir: Path, 
     """
     names = [s.name for s in system.config.subsystems]
     own = session is None
-    session = session if session is not None else open_session(bus)
+    session = session if session is not None else open_session(bus, report)
     try:
         report(f"  joined the bus ({bus.describe()}); looking for {', '.join(names)} on run {run_id!r}")
         found = wait_for_subsystems(session, run_id, names, wait, report, abort=abort)

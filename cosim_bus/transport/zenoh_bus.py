@@ -41,6 +41,7 @@ class BusOptions:
     config_file: str | None = None
     multicast: bool = False
     extra: tuple[tuple[str, Any], ...] = field(default=())  # (json5 path, value) pairs
+    retry: float = 0.0  # seconds to keep trying when no router answers yet (client mode)
 
     def describe(self) -> str:
         parts = [f"mode {self.mode or 'peer'}"]
@@ -73,19 +74,37 @@ def zenoh_config(opts: BusOptions) -> zenoh.Config:
     return conf
 
 
-def open_session(opts: BusOptions) -> zenoh.Session:
-    """Open a Zenoh session, or raise :class:`TransportError` saying what to check."""
-    conf = zenoh_config(opts)
-    try:
-        return zenoh.open(conf)
-    except zenoh.ZError as exc:
-        hint = ""
-        if opts.connect:
-            hint = (f" Is a router listening at {', '.join(opts.connect)}? Start one with "
-                    f"`cosim router --listen {opts.connect[0]}`, or check TLS certificates and credentials.")
-        elif opts.listen:
-            hint = f" Is {', '.join(opts.listen)} already in use?"
-        raise TransportError(f"cannot open a Zenoh session ({opts.describe()}): {exc}.{hint}") from exc
+def open_session(opts: BusOptions, report: Callable[[str], None] | None = None) -> zenoh.Session:
+    """Open a Zenoh session, or raise :class:`TransportError` saying what to check.
+
+    With ``opts.retry`` > 0 a refused connection is retried with backoff for that many seconds, so a
+    service started before its router waits for it.
+    """
+    deadline = time.monotonic() + opts.retry
+    delay, told = 0.2, False
+    while True:
+        try:
+            return zenoh.open(zenoh_config(opts))
+        except zenoh.ZError as exc:
+            if time.monotonic() + delay >= deadline:
+                raise _open_failed(opts, exc) from exc
+            if report is not None and not told:
+                report(f"no router reachable yet at {', '.join(opts.connect) or '?'}; "
+                       f"retrying for up to {opts.retry:g} s")
+                told = True
+            time.sleep(delay)
+            delay = min(2.0, delay * 1.5)
+
+
+def _open_failed(opts: BusOptions, exc: Exception) -> TransportError:
+    hint = ""
+    if opts.connect:
+        hint = (f" Is a router listening at {', '.join(opts.connect)}? Start one with "
+                f"`cosim router --listen {opts.connect[0]}`, or check TLS certificates and credentials.")
+    elif opts.listen:
+        hint = f" Is {', '.join(opts.listen)} already in use?"
+    reason = str(exc).split(" at /")[0].rstrip("!. ")  # drop the Rust source location
+    return TransportError(f"cannot open a Zenoh session ({opts.describe()}): {reason}.{hint}")
 
 
 class ServiceHost:
