@@ -113,7 +113,8 @@ def main(directory: Path = SCHEMA_DIR, check: bool = False) -> int:
 def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="python -m cosim_bus.schemas", description=__doc__.split("\n")[0])
     parser.add_argument("--check", action="store_true", help="do not write; exit 1 if any file has drifted")
-    parser.add_argument("--dir", type=Path, default=SCHEMA_DIR, help=f"where the files are (default {SCHEMA_DIR})")
+    parser.add_argument("--dir", type=Path, default=SCHEMA_DIR,
+                        help=f"where the files are (default {SCHEMA_DIR})")
     return parser.parse_args(argv)
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
@@ -19,24 +20,27 @@ __all__ = ["nodes", "coefficients", "evaluate", "tail_error", "ChebFit", "fit_ad
 FloatArray = NDArray[np.float64]
 
 
+@lru_cache(maxsize=32)
 def nodes(d: int) -> FloatArray:
     """Chebyshev points of the second kind, x_j = cos(pi j / d), j = 0..d (x_0 = 1, x_d = -1)."""
-    if d == 0:
-        return np.zeros(1)
-    return np.cos(np.pi * np.arange(d + 1) / d)
+    x = np.zeros(1) if d == 0 else np.cos(np.pi * np.arange(d + 1) / d)
+    x.setflags(write=False)
+    return x
 
 
-def _coeffs_1d(values: FloatArray, axis: int) -> FloatArray:
-    """Coefficients along ``axis`` from samples at :func:`nodes` (a DCT-I through the FFT)."""
-    v = np.moveaxis(values, axis, -1)
-    d = v.shape[-1] - 1
+@lru_cache(maxsize=32)
+def _dct_matrix(d: int) -> FloatArray:
+    """M with c = M @ f: Chebyshev coefficients of degree d from samples at :func:`nodes` (DCT-I)."""
     if d == 0:
-        return np.moveaxis(v.copy(), -1, axis)
-    ext = np.concatenate([v, v[..., -2:0:-1]], axis=-1)
-    c = np.real(np.fft.rfft(ext, axis=-1))[..., : d + 1] / d
-    c[..., 0] /= 2.0
-    c[..., d] /= 2.0
-    return np.moveaxis(c, -1, axis)
+        return np.ones((1, 1))
+    j = np.arange(d + 1)
+    m = (2.0 / d) * np.cos(np.pi * np.outer(j, j) / d)
+    m[:, 0] /= 2.0
+    m[:, d] /= 2.0
+    m[0, :] /= 2.0
+    m[d, :] /= 2.0
+    m.setflags(write=False)
+    return m
 
 
 def coefficients(values: FloatArray) -> FloatArray:
@@ -49,7 +53,8 @@ def coefficients(values: FloatArray) -> FloatArray:
     """
     c = np.asarray(values, dtype=float)
     for axis in range(1, c.ndim):
-        c = _coeffs_1d(c, axis)
+        m = _dct_matrix(c.shape[axis] - 1)
+        c = np.moveaxis(np.tensordot(c, m, axes=([axis], [1])), -1, axis) if c.ndim > 2 else c @ m.T
     return c
 
 

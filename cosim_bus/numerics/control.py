@@ -31,6 +31,8 @@ Oracle = Callable[[FloatArray, bool], tuple[FloatArray, FloatArray | None]]
 
 # Reciprocal condition number below which J counts as singular: a Newton direction would be noise.
 _RCOND_MIN = 1e-13
+# A step this small relative to |z| leaves z as it is (a few ulps): iterating further changes nothing.
+_NOOP = 4 * np.finfo(float).eps
 
 
 def saturate(delta0: FloatArray, eps0: float) -> FloatArray:
@@ -96,7 +98,8 @@ def multirate_update(
 
     Each iteration: delta0 = -J^-1 s, delta = sat(delta0), z = z + delta; then s and J are evaluated at the
     new z (J only if another iteration follows). The remnant R = s(z+delta) - s(z) - J delta of every
-    iteration comes for free from the next evaluation.
+    iteration comes for free from the next evaluation. When delta falls below round-off of z (s is zero
+    to machine precision) the loop stops: the remaining iterations would leave z unchanged.
 
     Parameters
     ----------
@@ -120,10 +123,14 @@ def multirate_update(
     z = np.asarray(z, dtype=float)
     s = np.asarray(s, dtype=float)
     remnant = 0.0
+    evaluations = 0
     for i in range(n):
         delta = saturate(newton_direction(J, s), eps0)
+        if float(np.max(np.abs(delta))) <= _NOOP * max(1.0, float(np.max(np.abs(z)))):
+            break  # z would not change beyond round-off: the remaining iterations are no-ops
         z_next = z + delta
         s_next, J_next = oracle(z_next, i < n - 1)
+        evaluations += 1
         if not (np.all(np.isfinite(s_next)) and np.all(np.isfinite(z_next))):
             raise DivergenceError(f"s or z became non-finite in fast iteration {i + 1} (z = {z_next.tolist()})")
         if float(np.max(np.abs(s_next))) > s_limit:
@@ -136,4 +143,4 @@ def multirate_update(
         z, s = z_next, s_next
         if J_next is not None:
             J = J_next
-    return UpdateResult(z=z, s=s, remnant=remnant, evaluations=n)
+    return UpdateResult(z=z, s=s, remnant=remnant, evaluations=evaluations)

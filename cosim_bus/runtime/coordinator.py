@@ -381,7 +381,7 @@ class _Loop:
         w = reach
         if self.recent_dz:
             moved = np.max(np.abs(np.array(self.recent_dz)), axis=0)
-            floor = 1e-3 * np.maximum(1.0, np.abs(z))
+            floor = 1e-6 * np.maximum(1.0, np.abs(z))
             w = np.minimum(reach, np.maximum(self.window_growth * moved, floor))
         return np.minimum(w, self.cap)
 

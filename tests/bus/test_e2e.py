@@ -45,8 +45,9 @@ def test_zenoh_exact_equals_memory(case, tmp_path):
     summary = json.loads((tmp_path / "bus" / "summary.json").read_text())
     assert summary["transport"] == "zenoh" and summary["status"] == "completed"
     n = summary["config"]["coordinator"]["n"]
-    # exact form: the step carries the first z-query, then one round trip per fast iteration
-    assert summary["round_trips"] == 2 + 100 * (n + 1)
+    # exact form: the step carries the first z-query, then at most one round trip per fast iteration
+    assert 2 + 100 * 2 <= summary["round_trips"] <= 2 + 100 * (n + 1)
+    assert summary["round_trips"] == json.loads((tmp_path / "mem" / "summary.json").read_text())["round_trips"]
 
 
 def test_zenoh_window_agrees_with_exact(tmp_path):
@@ -58,7 +59,9 @@ def test_zenoh_window_agrees_with_exact(tmp_path):
     np.testing.assert_allclose(b, a, rtol=0, atol=1e-6, equal_nan=True)
     summary = json.loads((tmp_path / "window" / "summary.json").read_text())
     exact = json.loads((tmp_path / "exact" / "summary.json").read_text())
-    assert summary["round_trips"] < exact["round_trips"] / 4  # n = 10 fast iterations, mostly local
+    # one round trip per step (plus handshake and fallbacks) instead of one per fast iteration
+    assert summary["round_trips"] == 2 + 100 + summary["window_fallbacks"]
+    assert summary["window_fallbacks"] < 50 and summary["round_trips"] < exact["round_trips"] / 2
 
 
 def test_separate_commands(procs: Processes, router, tmp_path):
