@@ -1,0 +1,251 @@
+"""Accuracy of the co-simulated paper example against a monolithic full-knowledge solution.
+
+Run ``python examples/paper/accuracy.py`` from anywhere: it prints a markdown table and writes
+``examples/paper/accuracy.json`` next to this file.
+
+The reference knows both models (the equations of ``services/paper_a.py`` and ``services/paper_b.py``,
+restated below) and reduces the index by hand. g = yA + yB = 0 is an index-3 constraint; differentiating
+twice gives yA'' + yB'' = 0, i.e.
+
+    -xA1 - xA2 - xA3 + fct(z) - xB1 - 2 xB2 - xB3 + z = 0,
+
+which fixes z from the state (uniquely for fct = atan or linear: fct(z) + z is strictly increasing with
+slope >= 1). The reference integrates x' = f(x, z(x)) with Radau (rtol 1e-10, atol 1e-12), solving for z
+inside the right-hand side. xA(0) = (1, 1, 1), xB(0) = (-1, -1, -1) satisfy g = g' = 0, and z(0) follows
+from the algebraic equation; the co-simulation starts from that same z(0), so what is compared is the
+discretization error of the coupled scheme, not a start-up transient.
+
+The co-simulation is the paper's system file (``fig9b.toml``: lambda = 0.5, n = 20, eps0 = 1) with
+``--set`` style overrides for fct, the integrator of both subsystems, dt and z(0), and exact z-queries
+(the reference form of the coordinator's iteration, ``coordinator.zquery = "exact"``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import tempfile
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.integrate import solve_ivp
+from scipy.optimize import brentq
+
+HERE = Path(__file__).resolve().parent
+BASE_CASE = HERE / "fig9b.toml"
+JSON_PATH = HERE / "accuracy.json"
+
+T_END = 10.0
+LAMBDA, N_ITER, EPS0 = 0.5, 20, 1.0
+XA0 = (1.0, 1.0, 1.0)
+XB0 = (-1.0, -1.0, -1.0)
+#: fct of subsystem A, as in services/paper_a.py (only those for which z(x) is unique)
+FCT: dict[str, Callable[[float], float]] = {"atan": math.atan, "linear": lambda u: u}
+
+FCTS = ("atan", "linear")
+DTS = (0.1, 0.01)
+INTEGRATORS = ("euler", "heun", "rk4")
+
+
+# -- the monolithic reference ------------------------------------------------------------------------
+def algebraic_z(x: Sequence[float], fct: str) -> float:
+    """z solving yA'' + yB'' = 0 at the state x = (xA1, xA2, xA3, xB1, xB2, xB3).
+
+    The residual r(z) = c + fct(z) + z has slope >= 1, so the root lies within |r(z0)| of any z0.
+    """
+    f = FCT[fct]
+    xa1, xa2, xa3, xb1, xb2, xb3 = x
+    c = -xa1 - xa2 - xa3 - xb1 - 2.0 * xb2 - xb3
+
+    def r(z: float) -> float:
+        return c + f(z) + z
+
+    z0 = float(-0.5 * c)  # exact for fct = linear
+    r0 = r(z0)
+    if r0 == 0.0:
+        return z0
+    w = abs(r0) * (1.0 + 1e-12) + 1e-300
+    return float(brentq(r, z0 - w, z0 + w, xtol=1e-15, rtol=4.0 * np.finfo(float).eps))
+
+
+def rhs(_t: float, x: np.ndarray, fct: str) -> np.ndarray:
+    """x' = f(x, z(x)) of both subsystems together (A's and B's equations, full knowledge)."""
+    z = algebraic_z(x, fct)
+    xa1, xa2, xa3, xb1, xb2, xb3 = x
+    return np.array([
+        xa2,
+        -xa1 - xa2 - xa3 + FCT[fct](z),
+        xa1 + xa2,
+        xb2,
+        -xb1 - 2.0 * xb2 - xb3 + z,
+        xb1 + xb2 - z,
+    ])
+
+
+def reference(fct: str, t_end: float = T_END) -> Any:
+    """The dense Radau solution of the index-reduced system from the consistent initial state."""
+    x0 = np.array([*XA0, *XB0])
+    sol = solve_ivp(rhs, (0.0, t_end), x0, method="Radau", rtol=1e-10, atol=1e-12, dense_output=True,
+                    args=(fct,))
+    if not sol.success:
+        raise RuntimeError(f"reference solve failed: {sol.message}")
+    return sol
+
+
+def monolithic_euler(fct: str, dt: float, t_end: float = T_END) -> dict[str, np.ndarray]:
+    """Explicit Euler on the index-reduced system x' = f(x, z(x)): A.y, B.y and z on its grid.
+
+    With explicit Euler in both subsystems the co-simulation is this scheme: Euler holds every input
+    over the step anyway, and g = g' = 0 stay exact on the grid, so s = 0 is yA'' + yB'' = 0 at x_k.
+    """
+    x = np.array([*XA0, *XB0])
+    out: dict[str, list[float]] = {"A.y": [x[0]], "B.y": [x[3]], "z": [algebraic_z(x, fct)]}
+    for _ in range(round(t_end / dt)):
+        x = x + dt * rhs(0.0, x, fct)
+        out["A.y"].append(x[0])
+        out["B.y"].append(x[3])
+        out["z"].append(algebraic_z(x, fct))
+    return {k: np.array(v) for k, v in out.items()}
+
+
+def reference_on_grid(sol: Any, t: np.ndarray, fct: str) -> dict[str, np.ndarray]:
+    """A.y, B.y, z and g of the reference at the times t."""
+    x = sol.sol(t)
+    z = np.array([algebraic_z(x[:, i], fct) for i in range(len(t))])
+    return {"A.y": x[0], "B.y": x[3], "z": z, "g": x[0] + x[3]}
+
+
+# -- the co-simulation -------------------------------------------------------------------------------
+def overrides(fct: str, dt: float, integrator: str, z0: float, t_end: float = T_END) -> list[str]:
+    """``--set`` strings turning the base case into the accuracy run."""
+    return [
+        f"subsystem.A.parameters.fct={fct}",
+        f"subsystem.A.parameters.integrator={integrator}",
+        f"subsystem.B.parameters.integrator={integrator}",
+        f"boundary.z.initial={z0!r}",
+        f"run.dt={dt!r}",
+        f"run.t_end={t_end!r}",
+        f"coordinator.lambda={LAMBDA!r}",
+        f"coordinator.n={N_ITER}",
+        f"coordinator.eps0={EPS0!r}",
+        "coordinator.zquery=exact",
+    ]
+
+
+def cosimulate(fct: str, dt: float, integrator: str, z0: float, out_dir: Path) -> dict[str, Any]:
+    """Run the co-simulation in memory; return its summary and columns."""
+    from cosim_bus.config import load_system
+    from cosim_bus.runtime.local import run_memory
+    from cosim_bus.runtime.results import read_results
+
+    system = load_system(BASE_CASE, overrides(fct, dt, integrator, z0))
+    summary = run_memory(system, out_dir)
+    header, rows = read_results(out_dir / "results.csv")
+    data = np.array(rows, dtype=float).reshape(-1, len(header))
+    cols = {h: data[:, i] for i, h in enumerate(header)}
+    return {"summary": summary, "t": cols["t"], "A.y": cols["A.y"], "B.y": cols["B.y"], "z": cols["z.z"],
+            "g": cols["g.g"]}
+
+
+def accuracy_table(fcts: Sequence[str] = FCTS, dts: Sequence[float] = DTS,
+                   integrators: Sequence[str] = INTEGRATORS, work_dir: Path | None = None) -> dict[str, Any]:
+    """Max abs errors of A.y, B.y and z over the co-simulation grid, and observed orders.
+
+    ``reference`` holds per fct z(0), the reference's max |g| on the grid, and for each dt
+    ``euler_identity_dt<dt>``: max |co-simulation - monolithic_euler| over A.y, B.y and z.
+
+    Each row: fct, dt, integrator, err_Ay, err_By, err_z, max_abs_g (of the co-simulation), status.
+    ``orders`` holds, per fct and integrator, log10(err(dt_coarse) / err(dt_fine)) / log10(dt ratio)
+    for A.y, B.y and z, between consecutive dts.
+    """
+    rows: list[dict[str, Any]] = []
+    refs: dict[str, Any] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        base = Path(work_dir) if work_dir is not None else Path(tmp)
+        for fct in fcts:
+            x0 = np.array([*XA0, *XB0])
+            z0 = algebraic_z(x0, fct)
+            sol = reference(fct)
+            refs[fct] = {"z0": z0, "rhs_evaluations": int(sol.nfev),
+                         "max_abs_g": 0.0}
+            for dt in dts:
+                for integ in integrators:
+                    run = cosimulate(fct, dt, integ, z0, base / f"{fct}_{integ}_{dt:g}")
+                    ref = reference_on_grid(sol, run["t"], fct)
+                    refs[fct]["max_abs_g"] = max(refs[fct]["max_abs_g"], float(np.max(np.abs(ref["g"]))))
+                    s = run["summary"]
+                    if integ == "euler":
+                        mono = monolithic_euler(fct, dt)
+                        refs[fct][f"euler_identity_dt{dt:g}"] = max(
+                            float(np.max(np.abs(run[k] - mono[k]))) for k in ("A.y", "B.y", "z"))
+                    rows.append({
+                        "fct": fct, "dt": dt, "integrator": integ, "steps": s.steps, "status": s.status,
+                        "err_Ay": float(np.max(np.abs(run["A.y"] - ref["A.y"]))),
+                        "err_By": float(np.max(np.abs(run["B.y"] - ref["B.y"]))),
+                        "err_z": float(np.max(np.abs(run["z"] - ref["z"]))),
+                        "max_abs_g": float(np.max(np.abs(run["g"]))),
+                    })
+    orders: list[dict[str, Any]] = []
+    for fct in fcts:
+        for integ in integrators:
+            sel = sorted((r for r in rows if r["fct"] == fct and r["integrator"] == integ),
+                         key=lambda r: -r["dt"])
+            for a, b in zip(sel, sel[1:]):
+                ratio = math.log10(a["dt"] / b["dt"])
+                orders.append({
+                    "fct": fct, "integrator": integ, "dt_coarse": a["dt"], "dt_fine": b["dt"],
+                    **{f"order_{k}": math.log10(a[f"err_{k}"] / b[f"err_{k}"]) / ratio
+                       for k in ("Ay", "By", "z")},
+                })
+    return {
+        "setup": {"base_case": BASE_CASE.name, "t_end": T_END, "lambda": LAMBDA, "n": N_ITER, "eps0": EPS0,
+                  "zquery": "exact",
+                  "xA0": list(XA0), "xB0": list(XB0),
+                  "reference": "solve_ivp Radau, rtol 1e-10, atol 1e-12, index reduced to yA''+yB''=0"},
+        "reference": refs,
+        "rows": rows,
+        "orders": orders,
+    }
+
+
+def order_of(table: dict[str, Any], fct: str, integrator: str, key: str = "Ay") -> float:
+    """The observed order of ``key`` between the first two dts."""
+    return next(o[f"order_{key}"] for o in table["orders"] if o["fct"] == fct and o["integrator"] == integrator)
+
+
+def error_of(table: dict[str, Any], fct: str, dt: float, integrator: str, key: str = "Ay") -> float:
+    return next(r[f"err_{key}"] for r in table["rows"]
+                if r["fct"] == fct and r["dt"] == dt and r["integrator"] == integrator)
+
+
+def markdown(table: dict[str, Any]) -> str:
+    """The table as markdown: errors per run, and the observed order per fct and integrator."""
+    lines = ["| fct | dt | integrator | max err A.y | max err B.y | max err z | max\\|g\\| | order A.y | "
+             "order B.y | order z |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in table["rows"]:
+        o = [x for x in table["orders"] if x["fct"] == r["fct"] and x["integrator"] == r["integrator"]
+             and x["dt_fine"] == r["dt"]]
+        oa, ob, oz = (f"{o[0][f'order_{k}']:.2f}" if o else "" for k in ("Ay", "By", "z"))
+        lines.append(f"| {r['fct']} | {r['dt']:g} | {r['integrator']} | {r['err_Ay']:.2e} | {r['err_By']:.2e} "
+                     f"| {r['err_z']:.2e} | {r['max_abs_g']:.1e} | {oa} | {ob} | {oz} |")
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    table = accuracy_table()
+    JSON_PATH.write_text(json.dumps(table, indent=2) + "\n", encoding="utf-8")
+    print(markdown(table))
+    for fct, ref in table["reference"].items():
+        ident = ", ".join(f"dt = {k.removeprefix('euler_identity_dt')}: {v:.1e}" for k, v in ref.items()
+                          if k.startswith("euler_identity_dt"))
+        print(f"\n{fct}: z(0) = {ref['z0']:.12g}; reference max|g| on the grids {ref['max_abs_g']:.1e}; "
+              f"Euler co-simulation vs monolithic explicit Euler, max difference {ident}")
+    print(f"\nwritten: {JSON_PATH}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
