@@ -85,7 +85,8 @@ def coordinate(system: SystemFile, bus: BusOptions, run_id: str, out_dir: Path, 
     own = session is None
     session = session if session is not None else open_session(bus, report)
     try:
-        report(f"  joined the bus ({bus.describe()}); looking for {', '.join(names)} on run {run_id!r}")
+        if own:
+            report(f"  joined the bus ({bus.describe()}); looking for {', '.join(names)} on run {run_id!r}")
         found = wait_for_subsystems(session, run_id, names, wait, report, abort=abort)
         missing = [n for n in names if n not in found]
         if missing:
