@@ -12,6 +12,7 @@
     └── NumericalError              the coordination cannot go on
         ├── SingularJacobianError   J = ds/dz is singular or not finite
         └── DivergenceError         |s| passed its bound, or s or z became non-finite
+            └── NonFiniteOutputError  a subsystem returned NaN or an infinity
 
 Configuration errors (``ConfigError``) are apart from run-time errors: the first means "fix the file and
 start again", the others end a run with ``status`` failed or diverged and keep every completed step.
@@ -33,6 +34,7 @@ __all__ = [
     "NumericalError",
     "SingularJacobianError",
     "DivergenceError",
+    "NonFiniteOutputError",
 ]
 
 
@@ -104,3 +106,7 @@ class SingularJacobianError(NumericalError):
 
 class DivergenceError(NumericalError):
     """|s| passed its bound, or s or z became non-finite."""
+
+
+class NonFiniteOutputError(DivergenceError):
+    """A subsystem returned NaN or an infinity for an output, a derivative or y^(q)."""

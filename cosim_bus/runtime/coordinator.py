@@ -23,7 +23,9 @@ from ..errors import (
     ConfigError,
     CosimError,
     DivergenceError,
+    NonFiniteOutputError,
     NumericalError,
+    SingularJacobianError,
     ProtocolError,
     SubsystemError,
 )
@@ -189,6 +191,9 @@ class Coordinator:
                     progress(k + 1, N)
             k = N
             message = f"completed {N} steps"
+        except NonFiniteOutputError as exc:
+            status, failed_step, culprit = "diverged", k, exc.subsystem
+            message = f"diverged at step {k} (t = {k * cfg.dt:.6g} s): {exc}"
         except DivergenceError as exc:
             status, failed_step, culprit = "diverged", k, exc.subsystem
             message = f"diverged at step {k} (t = {k * cfg.dt:.6g} s): {exc}. {_advice(co)}"
@@ -229,6 +234,15 @@ class Coordinator:
                             "message": message, "late_max_abs_g": _finite_or_none(stats.late_g),
                             "final_z": summary.final_z})
         return summary
+
+
+def _derivative(name: str, k: int) -> str:
+    """y, y', y'', y^(3), ... for output ``name``."""
+    return name + ("'" * k if k < 3 else f"^({k})")
+
+
+# |d y^(q) / d theta| at or below this times max(1, |y^(q)|) is round-off of a window series.
+_GRAD_NOISE = 256 * np.finfo(float).eps
 
 
 def _finite_or_none(v: float) -> float | None:
@@ -281,7 +295,8 @@ class _Loop:
         self.y_from_d = np.where(self.zero_order, 0, off)
         self.s = np.zeros(len(plan.boundary))
         self.g = np.zeros(len(plan.boundary))
-        self._check_finite(self.d, None, "initial derivatives", 0)
+        for sp in plan.subsystems:
+            self._check_finite(self.d[sp.d_slice], sp, "its initial derivatives", 0)
         # window form: which subsystems can get one (inputs from z alone, at most 8 boundary variables)
         self.window_mode = settings.zquery == "window"
         self.window_tol, self.window_samples = settings.window_tol, settings.window_max_samples
@@ -292,6 +307,7 @@ class _Loop:
         self.recent_dz: list[FloatArray] = []
         self.cap = np.full(len(plan.boundary), self.n * self.eps0)  # widest window that fitted lately
         self.fallbacks = 0
+        self.last_dTdz: FloatArray | None = None
 
     # values -----------------------------------------------------------------------------------------
     def _outputs(self) -> FloatArray:
@@ -302,12 +318,51 @@ class _Loop:
     def _inputs(self, sp: SubsystemPlan, z: FloatArray, y: FloatArray) -> FloatArray:
         return sp.offset + sp.Gz @ z + sp.Gy @ y
 
-    def _check_finite(self, values: FloatArray, sp: SubsystemPlan | None, what: str, step: int) -> None:
+    def _check_finite(self, values: FloatArray, sp: SubsystemPlan, what: str, step: int) -> None:
+        """Stop the run, naming the subsystem and the output, if ``values`` holds NaN or an infinity.
+
+        ``values`` is a subsystem's derivative block (its outputs' y..y^(q-1), concatenated), or rows of
+        y^(q) (one column per output), or Jacobian or window blocks (named by ``what`` alone).
+        """
         if np.all(np.isfinite(values)):
             return
-        name = sp.name if sp is not None else "?"
-        raise DivergenceError(f"subsystem {name} returned a non-finite value in {what} "
-                              f"({values.tolist()})", step=step, subsystem=sp.name if sp else None)
+        bad = []
+        if values.ndim == 1 and values.size == sum(sp.orders):  # y..y^(q-1) of each output
+            off = 0
+            for name, q in zip(sp.outputs, sp.orders):
+                for k in range(q):
+                    if not np.isfinite(values[off + k]):
+                        bad.append(f"{_derivative(name, k)} = {values[off + k]}")
+                off += q
+        elif values.ndim == 2 and values.shape[1] == len(sp.outputs):  # rows of y^(q)
+            for j, (name, q) in enumerate(zip(sp.outputs, sp.orders)):
+                col = values[:, j]
+                if not np.all(np.isfinite(col)):
+                    bad.append(f"{name}^({q}) = {col[~np.isfinite(col)][0]}")
+        detail = ", ".join(bad) if bad else f"{values.ravel().tolist()}"
+        raise NonFiniteOutputError(f"subsystem {sp.name} returned a non-finite value in {what}: {detail}; "
+                                   "check its model and integrator at this state",
+                                   step=step, subsystem=sp.name)
+
+    def _culprits_of_singular_J(self, dTdz: FloatArray) -> str:
+        """The subsystems in the constraints whose y^(q) do not depend on z (zero contribution to J)."""
+        names = []
+        for sp in self.queried:
+            St = self.maps.St[:, sp.out_slice]
+            if np.any(St != 0) and np.all(np.abs(St @ dTdz[sp.out_slice]) == 0):
+                names.append(sp.name)
+        return ", ".join(names)
+
+    def _largest_share_of_s(self) -> tuple[str, float]:
+        """The subsystem whose terms contribute most to |s| (for a diverging run's message)."""
+        best, size = "", -1.0
+        for sp in self.plan.subsystems:
+            share = self.maps.Sd[:, sp.d_slice] @ self.d[sp.d_slice] + self.maps.St[:, sp.out_slice] @ \
+                self.T[sp.out_slice]
+            value = float(np.max(np.abs(share))) if share.size else 0.0
+            if value > size:
+                best, size = sp.name, value
+        return best, size
 
     # z-queries --------------------------------------------------------------------------------------
     def _stencil(self, sp: SubsystemPlan, z: FloatArray, y: FloatArray, jacobian: bool,
@@ -422,6 +477,10 @@ class _Loop:
         value, grad = chebyshev.evaluate(coeffs, theta)
         self.T[sp.out_slice] = value
         if dTdz is not None:
+            # a gradient at round-off of the values is a y^(q) that does not depend on z: make it 0, so
+            # that a singular J is seen as such and not inverted as noise
+            noise = _GRAD_NOISE * np.maximum(1.0, np.abs(value))
+            grad = np.where(np.abs(grad) <= noise[:, None], 0.0, grad)
             dTdz[sp.out_slice] = 0.0
             for a, col in enumerate(cols):
                 dTdz[sp.out_slice, col] = grad[:, a] / half[a]
@@ -503,16 +562,35 @@ class _Loop:
         St, Sz = self.maps.St, self.maps.Sz
         s = s_free + St @ self.T + Sz @ z
         if not np.all(np.isfinite(s)) or float(np.max(np.abs(s))) > self.s_limit:
+            who, share = self._largest_share_of_s()
             raise DivergenceError(f"|s| = {float(np.max(np.abs(s))):.3g} at z_k exceeds the bound "
-                                  f"{self.s_limit:g}", step=k)
+                                  f"{self.s_limit:g}; the largest share comes from subsystem {who} "
+                                  f"({share:.3g})", step=k, subsystem=who)
         J = self.maps.jacobian(dTdz)
+
+        self.last_dTdz = dTdz
 
         def oracle(zeta: FloatArray, jacobian: bool) -> tuple[FloatArray, FloatArray | None]:
             d = self._values_at(zeta, jacobian, y_links)
+            if d is not None:
+                self.last_dTdz = d
             return s_free + St @ self.T + Sz @ zeta, (self.maps.jacobian(d) if d is not None else None)
 
         try:
             res = multirate_update(z, s, J, oracle, self.n, self.eps0, self.s_limit)
+        except SingularJacobianError as exc:
+            who = self._culprits_of_singular_J(self.last_dTdz if self.last_dTdz is not None else dTdz)
+            raise SingularJacobianError(
+                f"{exc}" + (f": y^(q) of subsystem {who} no longer depends on the boundary variables it is "
+                            "fed, so no z can satisfy the constraint" if who else ""),
+                step=k, subsystem=who or None) from exc
+        except DivergenceError as exc:
+            if exc.subsystem is None:
+                who, share = self._largest_share_of_s()
+                exc = DivergenceError(f"{exc}; the largest share of s comes from subsystem {who} ({share:.3g})",
+                                      step=k, subsystem=who)
+            exc.step = k
+            raise exc
         except NumericalError as exc:
             exc.step = k
             raise

@@ -162,10 +162,18 @@ class SubsystemService:
             self._check_window(req.window)
         sub.step(float(req.t), float(req.dt), u)
         self._state += 1
-        top, jac = self._evaluate(sub, points, req.jacobian)
-        window = self._fit_window(sub, req.window) if req.window is not None else None
-        reply = encode(StepReply(run_id=req.run_id, subsystem=self.name, step=req.step,
-                                 derivatives=self._derivatives(), top=top, jacobian=jac, window=window))
+        # The state has moved on: whatever happens now is the answer to this step, also for a retry.
+        try:
+            top, jac = self._evaluate(sub, points, req.jacobian)
+            window = self._fit_window(sub, req.window) if req.window is not None else None
+            reply = encode(StepReply(run_id=req.run_id, subsystem=self.name, step=req.step,
+                                     derivatives=self._derivatives(), top=top, jacobian=jac, window=window))
+        except _Refused as exc:
+            reply = self._error(req.run_id, req.step, exc.code, str(exc))
+        except Exception as exc:
+            log.exception("subsystem %s failed after step %d", self.name, req.step)
+            reply = self._error(req.run_id, req.step, "subsystem_exception",
+                                f"{self.factory.__name__} raised {type(exc).__name__}: {exc}")
         self._last_step = (req.run_id, req.step, reply)
         return reply
 

@@ -362,3 +362,25 @@ def test_handle_never_raises_on_message_like_input(payloads):
     service = _service()
     for data in payloads:
         _check_reply(service.handle(data))
+
+
+class FailsAfterStepping(Counting):
+    """top() raises once the state has passed x = 5: the step itself went through."""
+
+    def top(self, u: Mapping[str, float]) -> dict[str, float]:
+        if self.x > 5.0:
+            raise RuntimeError("top is undefined past x = 5")
+        return super().top(u)
+
+
+def test_a_failure_after_stepping_is_the_answer_to_retries_too():
+    service = _service(FailsAfterStepping)
+    request = _step(0, 100.0, points=[[0.0]])  # x = 1 + 0.1 (-1 + 200) = 20.9 after the step
+    first = service.handle(request)
+    err = _error(first)
+    assert err.code == "subsystem_exception" and "top is undefined past x = 5" in err.message
+    # a retry of the same step gets the same answer and does not step again
+    assert service.handle(request) == first
+    assert len(service._sub.calls) == 1
+    # the state has moved on: the next step is 1
+    assert isinstance(decode(service.handle(_step(1, 0.0))), StepReply)

@@ -368,18 +368,10 @@ FAILURES = {
     # the supplier's step() raises at the first step
     "raises": (_raises_at_start, "failed", 0, "RaisesOnLargeInput raised RuntimeError"),
 }
-_NOISY_J = pytest.mark.xfail(
-    strict=True,
-    reason="cosim_bus/runtime/coordinator.py, window form: J = 0 comes out as the gradient of the window "
-           "series of a constant (round-off, 1e-33 to 1e-17), so the singular Jacobian goes unnoticed",
-)
-
 
 @pytest.mark.parametrize(
     ("make", "status", "step", "text", "zquery"),
-    [pytest.param(*case, zquery, id=f"{name}-{zquery}",
-                  marks=_NOISY_J if (name, zquery) == ("singular", "window") else ())
-     for name, case in FAILURES.items() for zquery in ("exact", "window")],
+    [pytest.param(*case, zquery, id=f"{name}-{zquery}") for name, case in FAILURES.items() for zquery in ("exact", "window")],
 )
 def test_run_time_failure_keeps_every_completed_step(make, status, step, text, zquery, tmp_path):
     summary = run_memory(make(zquery=zquery), tmp_path)
@@ -398,24 +390,16 @@ def test_run_time_failure_keeps_every_completed_step(make, status, step, text, z
     assert on_disk["status"] == status and on_disk["failed_step"] == step and on_disk["steps"] == step
 
 
-_UNNAMED = pytest.mark.xfail(
-    strict=True,
-    reason="cosim_bus/runtime/coordinator.py does not name a subsystem for this failure "
-           "(NumericalError.subsystem stays None)",
-)
-
 
 @pytest.mark.parametrize(
     ("make", "status"),
     [
         pytest.param(lambda: faulty("NaNAfter", {"after": 5}), "diverged", id="nan"),
         pytest.param(_raises_at_start, "failed", id="raises"),
-        pytest.param(lambda: faulty("NaNAfter", {"after": -1}), "diverged", id="nan-at-start",
-                     marks=_UNNAMED),
+        pytest.param(lambda: faulty("NaNAfter", {"after": -1}), "diverged", id="nan-at-start"),
         pytest.param(lambda: faulty("FlatAfter", {"after": 3}, alone=True, zquery="exact"), "failed",
-                     id="singular", marks=_UNNAMED),
-        pytest.param(lambda: faulty("Exploding", {"growth": 10.0}, s_limit=1e4), "diverged", id="explodes",
-                     marks=_UNNAMED),
+                     id="singular"),
+        pytest.param(lambda: faulty("Exploding", {"growth": 10.0}, s_limit=1e4), "diverged", id="explodes"),
     ],
 )
 def test_run_time_failure_names_the_subsystem(make, status, tmp_path):
@@ -423,3 +407,11 @@ def test_run_time_failure_names_the_subsystem(make, status, tmp_path):
     assert summary.status == status
     assert summary.subsystem == "Bad"
     assert "subsystem Bad" in summary.message
+
+
+def test_nan_message_names_the_output_and_gives_no_tuning_advice(tmp_path):
+    summary = run_memory(faulty("NaNAfter", {"after": 5}), tmp_path)
+    assert "subsystem Bad returned a non-finite value in outputs and their derivatives: y = nan" in summary.message
+    assert "Eq. 50" not in summary.message  # a supplier's NaN is not a tuning problem
+    summary = run_memory(faulty("Exploding", {"growth": 10.0}, s_limit=1e4), tmp_path / "x")
+    assert "Eq. 50" in summary.message and "largest share comes from subsystem Bad" in summary.message
