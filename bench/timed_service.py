@@ -1,0 +1,37 @@
+"""``cosim serve`` with a stopwatch around every request: prints the median handling time at exit.
+
+    python bench/timed_service.py TARGET NAME RUN LOCATOR
+"""
+
+from __future__ import annotations
+
+import statistics
+import sys
+import time
+from pathlib import Path
+
+from cosim_bus.runtime.loader import load_class
+from cosim_bus.runtime.service import SubsystemService
+from cosim_bus.transport.zenoh_bus import BusOptions, ServiceHost, open_session
+
+
+class TimedService(SubsystemService):
+    def __init__(self, *args: object) -> None:
+        super().__init__(*args)  # type: ignore[arg-type]
+        self.times: list[float] = []
+
+    def handle(self, payload: bytes, expect: str | None = None) -> bytes:
+        t0 = time.perf_counter()
+        reply = super().handle(payload, expect)
+        self.times.append(time.perf_counter() - t0)
+        return reply
+
+
+if __name__ == "__main__":
+    target, name, run, locator = sys.argv[1:5]
+    service = TimedService(load_class(target, Path.cwd()), name)
+    with open_session(BusOptions(mode="client", connect=(locator,), retry=10.0)) as s, \
+            ServiceHost(s, service, run) as host:
+        host.wait(600)
+    print(f"{name}: {len(service.times)} requests, median {statistics.median(service.times[100:]) * 1e6:.0f} µs "
+          "inside the service", flush=True)
