@@ -58,9 +58,16 @@ def coefficients(values: FloatArray) -> FloatArray:
     return c
 
 
+@lru_cache(maxsize=32)
+def _degrees(d: int) -> FloatArray:
+    k = np.arange(d + 1, dtype=float)
+    k.setflags(write=False)
+    return k
+
+
 def _basis(d: int, theta: float) -> tuple[FloatArray, FloatArray]:
     """T_k(theta) and T_k'(theta) for k = 0..d, with theta in [-1, 1]."""
-    k = np.arange(d + 1, dtype=float)
+    k = _degrees(d)
     th = min(1.0, max(-1.0, float(theta)))
     if abs(th) > 1.0 - 1e-12:
         sign = 1.0 if th > 0 else -1.0
@@ -73,6 +80,9 @@ def evaluate(coeffs: FloatArray, theta: FloatArray) -> tuple[FloatArray, FloatAr
     """Values (n_out,) and gradient (n_out, p) of the series at one point theta (p,) in [-1, 1]^p."""
     theta = np.atleast_1d(np.asarray(theta, dtype=float))
     p = coeffs.ndim - 1
+    if p == 1:  # the common case, without the tensor bookkeeping
+        T, dT = _basis(coeffs.shape[1] - 1, theta[0])
+        return coeffs @ T, (coeffs @ dT)[:, None]
     bases = [_basis(coeffs.shape[i + 1] - 1, theta[i]) for i in range(p)]
     value = coeffs
     for i in range(p):  # contract the last remaining grid axis each time
@@ -131,6 +141,8 @@ def fit_adaptive(f: Callable[[FloatArray], FloatArray], p: int, n_out: int, tol:
     d = max(1, start_degree)
     if (d + 1) ** p > max_samples:
         d = max(1, int(max_samples ** (1.0 / p)) - 1)
+    if p == 1:
+        return _fit_1d(f, n_out, tol, max_samples, d)
     grid: FloatArray | None = None
     samples = 0
     fit: ChebFit | None = None
@@ -158,3 +170,23 @@ def fit_adaptive(f: Callable[[FloatArray], FloatArray], p: int, n_out: int, tol:
         if ok or (2 * d + 1) ** p > max_samples or not np.all(np.isfinite(c)):
             return fit
         d *= 2
+
+
+def _fit_1d(f: Callable[[FloatArray], FloatArray], n_out: int, tol: float, max_samples: int,
+            d: int) -> ChebFit:
+    """:func:`fit_adaptive` for p = 1: the same nested doubling with one matrix product per degree."""
+    vals = np.asarray(f(nodes(d)[:, None]), dtype=float).reshape(d + 1, n_out)
+    samples = d + 1
+    while True:
+        c = vals.T @ _dct_matrix(d).T  # (n_out, d + 1)
+        err = 2.0 * np.max(np.abs(c[:, d // 2 + 1:]), axis=1) if d >= 2 else np.zeros(n_out)
+        scale = np.maximum(1.0, np.max(np.abs(vals), axis=0))
+        finite = bool(np.isfinite(c).all())
+        ok = finite and bool((err <= tol * scale).all())
+        if ok or not finite or 2 * d + 1 > max_samples:
+            return ChebFit(coeffs=c, degree=d, error=err, converged=ok, samples=samples)
+        fresh = np.asarray(f(nodes(2 * d)[1::2, None]), dtype=float).reshape(d, n_out)
+        merged = np.empty((2 * d + 1, n_out))
+        merged[0::2] = vals
+        merged[1::2] = fresh
+        vals, d, samples = merged, 2 * d, samples + d

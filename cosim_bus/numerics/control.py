@@ -7,6 +7,7 @@ never knows whether the values come from local functions, a memory transport or 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -33,6 +34,7 @@ Oracle = Callable[[FloatArray, bool], tuple[FloatArray, FloatArray | None]]
 _RCOND_MIN = 1e-13
 # A step this small relative to |z| leaves z as it is (a few ulps): iterating further changes nothing.
 _NOOP = 4 * np.finfo(float).eps
+_TINY = float(np.finfo(float).tiny)
 
 
 def saturate(delta0: FloatArray, eps0: float) -> FloatArray:
@@ -42,7 +44,7 @@ def saturate(delta0: FloatArray, eps0: float) -> FloatArray:
     ``min(1, eps0 / ||delta0||_inf)``, so the Newton direction is kept (a componentwise clip would turn it).
     """
     delta0 = np.asarray(delta0, dtype=float)
-    peak = float(np.max(np.abs(delta0))) if delta0.size else 0.0
+    peak = float(np.abs(delta0).max()) if delta0.size else 0.0
     if peak <= eps0:
         return delta0.copy()
     return delta0 * (eps0 / peak)
@@ -57,13 +59,15 @@ def newton_direction(J: FloatArray, s: FloatArray) -> FloatArray:
         If J is not finite or its reciprocal condition number is below 1e-13.
     """
     J = np.atleast_2d(J)
-    if not np.all(np.isfinite(J)):
-        raise SingularJacobianError(f"the Jacobian ds/dz is not finite: {J.tolist()}")
     if J.shape == (1, 1):
         j = float(J[0, 0])
-        if abs(j) < np.finfo(float).tiny:
+        if not math.isfinite(j):
+            raise SingularJacobianError(f"the Jacobian ds/dz is not finite: {j}")
+        if abs(j) < _TINY:
             raise SingularJacobianError(f"the Jacobian ds/dz is zero ({j:g})")
         return -np.asarray(s, dtype=float) / j
+    if not np.isfinite(J).all():
+        raise SingularJacobianError(f"the Jacobian ds/dz is not finite: {J.tolist()}")
     cond = np.linalg.cond(J)
     if not np.isfinite(cond) or 1.0 / cond < _RCOND_MIN:
         raise SingularJacobianError(f"the Jacobian ds/dz is singular (condition number {cond:.3g})")
@@ -126,20 +130,18 @@ def multirate_update(
     evaluations = 0
     for i in range(n):
         delta = saturate(newton_direction(J, s), eps0)
-        if float(np.max(np.abs(delta))) <= _NOOP * max(1.0, float(np.max(np.abs(z)))):
+        if float(np.abs(delta).max()) <= _NOOP * max(1.0, float(np.abs(z).max())):
             break  # z would not change beyond round-off: the remaining iterations are no-ops
         z_next = z + delta
         s_next, J_next = oracle(z_next, i < n - 1)
         evaluations += 1
-        if not (np.all(np.isfinite(s_next)) and np.all(np.isfinite(z_next))):
+        peak = float(np.abs(s_next).max())
+        if not (math.isfinite(peak) and np.isfinite(z_next).all()):
             raise DivergenceError(f"s or z became non-finite in fast iteration {i + 1} (z = {z_next.tolist()})")
-        if float(np.max(np.abs(s_next))) > s_limit:
-            raise DivergenceError(
-                f"|s| = {float(np.max(np.abs(s_next))):.3g} passed the bound {s_limit:g} "
-                f"in fast iteration {i + 1}"
-            )
+        if peak > s_limit:
+            raise DivergenceError(f"|s| = {peak:.3g} passed the bound {s_limit:g} in fast iteration {i + 1}")
         R = s_next - s - np.atleast_2d(J) @ delta
-        remnant = max(remnant, float(np.max(np.abs(newton_direction(J, -R)))))
+        remnant = max(remnant, float(np.abs(newton_direction(J, -R)).max()))
         z, s = z_next, s_next
         if J_next is not None:
             J = J_next

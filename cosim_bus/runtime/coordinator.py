@@ -11,6 +11,7 @@ import math
 import time
 import uuid
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -271,6 +272,15 @@ class _Stats:
             self.late_s = ss if math.isnan(self.late_s) else max(self.late_s, ss)
 
 
+@dataclass(frozen=True)
+class _Window:
+    """A subsystem's y^(q) over z in center +- half (its boundary columns), as Chebyshev coefficients."""
+
+    coeffs: FloatArray  # (n_out, d + 1, ...)
+    center: FloatArray
+    half: FloatArray
+
+
 class _Loop:
     """The per-step state of one run: the latest derivatives, top values and outputs."""
 
@@ -303,7 +313,8 @@ class _Loop:
         self.window_growth = settings.window_growth
         self.windowed = [sp for sp in self.queried if self.window_mode and not np.any(sp.Gy)
                          and 1 <= len(sp.fd_columns) <= 8]
-        self.windows: dict[str, tuple[FloatArray, FloatArray, FloatArray, tuple[int, ...]]] = {}
+        self.windows: dict[str, _Window] = {}
+        self.cols = {sp.name: np.asarray(sp.fd_columns, dtype=np.intp) for sp in plan.subsystems}
         self.recent_dz: list[FloatArray] = []
         self.cap = np.full(len(plan.boundary), self.n * self.eps0)  # widest window that fitted lately
         self.fallbacks = 0
@@ -449,20 +460,19 @@ class _Loop:
                      step: int) -> bool:
         """Keep a converged window of subsystem ``sp``; False when it must be queried exactly instead."""
         self.windows.pop(sp.name, None)
+        cols = self.cols[sp.name]
         if fit is None or not fit.converged:
             # too wide for the sample budget (or a pole inside): narrower windows from now on
-            self.cap[list(sp.fd_columns)] = np.minimum(self.cap[list(sp.fd_columns)], w[list(sp.fd_columns)] / 2)
+            self.cap[cols] = np.minimum(self.cap[cols], w[cols] / 2)
             return False
-        self.cap[list(sp.fd_columns)] = np.minimum(self.n * self.eps0, 2.0 * self.cap[list(sp.fd_columns)])
-        p_j = len(sp.fd_columns)
-        shape = (len(sp.outputs), *((fit.degree + 1,) * p_j))
+        self.cap[cols] = np.minimum(self.n * self.eps0, 2.0 * self.cap[cols])
+        shape = (len(sp.outputs), *((fit.degree + 1,) * len(cols)))
         coeffs = np.asarray(fit.coefficients, dtype=float)
         if coeffs.size != int(np.prod(shape)):
             raise SubsystemError(f"subsystem {sp.name} returned {coeffs.size} window coefficients, expected "
                                  f"{int(np.prod(shape))}", subsystem=sp.name, step=step, code="bad_size")
         self._check_finite(coeffs, sp, "the window series of y^(q)", step)
-        cols = sp.fd_columns
-        self.windows[sp.name] = (coeffs.reshape(shape), z[list(cols)].copy(), w[list(cols)].copy(), cols)
+        self.windows[sp.name] = _Window(coeffs.reshape(shape), z[cols], w[cols])
         return True
 
     def _from_window(self, sp: SubsystemPlan, z: FloatArray, dTdz: FloatArray | None) -> bool:
@@ -470,20 +480,19 @@ class _Loop:
         win = self.windows.get(sp.name)
         if win is None:
             return False
-        coeffs, center, half, cols = win
-        theta = (z[list(cols)] - center) / half
-        if np.any(np.abs(theta) > 1.0 + 1e-12):
+        cols = self.cols[sp.name]
+        theta = (z[cols] - win.center) / win.half
+        if float(np.abs(theta).max()) > 1.0 + 1e-12:
             return False
-        value, grad = chebyshev.evaluate(coeffs, theta)
+        value, grad = chebyshev.evaluate(win.coeffs, theta)
         self.T[sp.out_slice] = value
         if dTdz is not None:
             # a gradient at round-off of the values is a y^(q) that does not depend on z: make it 0, so
             # that a singular J is seen as such and not inverted as noise
-            noise = _GRAD_NOISE * np.maximum(1.0, np.abs(value))
-            grad = np.where(np.abs(grad) <= noise[:, None], 0.0, grad)
-            dTdz[sp.out_slice] = 0.0
-            for a, col in enumerate(cols):
-                dTdz[sp.out_slice, col] = grad[:, a] / half[a]
+            grad[np.abs(grad) <= _GRAD_NOISE * np.maximum(1.0, np.abs(value))[:, None]] = 0.0
+            block = np.zeros((len(sp.outputs), len(z)))
+            block[:, cols] = grad / win.half
+            dTdz[sp.out_slice] = block
         return True
 
     def _values_at(self, z: FloatArray, jacobian: bool, y: FloatArray) -> FloatArray | None:
