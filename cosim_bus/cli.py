@@ -16,6 +16,7 @@ from typing import Any
 from . import __version__
 from .config import load_system
 from .errors import ConfigError, CosimError
+from .runtime.coordinator import FaultPolicy
 
 __all__ = ["main"]
 
@@ -105,7 +106,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             from .runtime.distributed import run_embedded
 
             say(f"cosim run {args.system}  (transport: zenoh, one process per subsystem)")
-            co, summary = run_embedded(system, out, wait=args.wait, timeout=args.timeout, progress=progress,
+            co, summary = run_embedded(system, out, wait=args.wait, timeout=args.timeout,
+                                       faults=FaultPolicy(reconnect=args.reconnect), progress=progress,
                                        report=say, on_ready=None if args.quiet else
                                        (lambda c: _print_plan(c, cfg)))
     except ConfigError as exc:
@@ -122,6 +124,7 @@ def cmd_coordinate(args: argparse.Namespace) -> int:
     say(f"cosim coordinate {args.system}  (run {args.run!r})")
     try:
         co, summary = coordinate(system, _bus(args), args.run, out, wait=args.wait, timeout=args.timeout,
+                                 faults=FaultPolicy(reconnect=args.reconnect),
                                  progress=_ProgressLine(sys.stderr.isatty() and not args.quiet), report=say,
                                  stop_services=args.stop_services,
                                  on_ready=None if args.quiet else (lambda c: _print_plan(c, system.config)))
@@ -236,8 +239,10 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("-q", "--quiet", action="store_true", help="print only the outcome")
         p.add_argument("--wait", type=float, default=30.0, metavar="S",
                        help="seconds to wait for the subsystems to appear (default 30)")
-        p.add_argument("--timeout", type=float, default=10.0, metavar="S",
-                       help="seconds to wait for each reply before a subsystem counts as lost (default 10)")
+        p.add_argument("--timeout", type=float, default=2.0, metavar="S",
+                       help="seconds to wait for each reply before a subsystem counts as hung (default 2)")
+        p.add_argument("--reconnect", type=float, default=10.0, metavar="S",
+                       help="seconds to wait for a lost router to come back before the run fails (default 10)")
 
     p = sub.add_parser("run", help="run a system: router, one process per subsystem and the coordinator here")
     system_flags(p)

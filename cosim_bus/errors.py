@@ -84,7 +84,17 @@ class SubsystemError(CosimError):
 
 
 class SubsystemUnavailable(SubsystemError):
-    """A subsystem did not reply: it is gone, hung, or was never started."""
+    """A subsystem did not reply: it is gone, hung, or was never started.
+
+    ``missing`` maps each silent subsystem to why (``"timeout"``, ``"no_reply"``); ``replies`` holds the
+    replies that did arrive in the same exchange, so a caller can retry only the silent ones.
+    """
+
+    def __init__(self, message: str, *, subsystem: str, step: int | None = None, code: str = "unavailable",
+                 missing: dict[str, str] | None = None, replies: dict[str, bytes] | None = None) -> None:
+        super().__init__(message, subsystem=subsystem, step=step, code=code)
+        self.missing = dict(missing or {})
+        self.replies = dict(replies or {})
 
 
 class TransportError(CosimError):

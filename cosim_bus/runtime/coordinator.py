@@ -7,6 +7,7 @@ at the trial inputs it asks for.
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 import uuid
@@ -29,6 +30,8 @@ from ..errors import (
     SingularJacobianError,
     ProtocolError,
     SubsystemError,
+    SubsystemUnavailable,
+    TransportError,
 )
 from ..numerics import chebyshev, fd_steps, multirate_update
 from ..protocol import (
@@ -48,9 +51,10 @@ from ..transport.base import Phase, Transport
 from .plan import Plan, SubsystemPlan, compile_plan
 from .results import ResultsWriter, RunSummary, write_summary
 
-__all__ = ["Coordinator", "Monitor", "new_run_id"]
+__all__ = ["Coordinator", "FaultPolicy", "Monitor", "new_run_id"]
 
 FloatArray = NDArray[np.float64]
+log = logging.getLogger(__name__)
 #: Called after every completed step with (steps done, steps planned).
 Progress = Callable[[int, int], None]
 
@@ -61,6 +65,25 @@ class Monitor(Protocol):
     def status(self, info: Mapping[str, Any]) -> None: ...
 
     def row(self, values: Sequence[float], force: bool = False) -> None: ...
+
+
+@dataclass(frozen=True)
+class FaultPolicy:
+    """How the coordinator rides out faults of the bus.
+
+    Parameters
+    ----------
+    reconnect
+        Seconds to wait for a lost router to come back before the run fails.
+    retries
+        Times an unanswered request is sent again while its subsystem still looks alive.
+    backoff
+        First pause between attempts, in seconds; it doubles with every attempt.
+    """
+
+    reconnect: float = 10.0
+    retries: int = 4
+    backoff: float = 0.05
 
 
 def new_run_id() -> str:
@@ -84,35 +107,114 @@ class Coordinator:
     """
 
     def __init__(self, config: SystemConfig, transport: Transport, run_id: str | None = None,
-                 transport_name: str = "memory") -> None:
+                 transport_name: str = "memory", faults: FaultPolicy | None = None,
+                 report: Callable[[str], None] | None = None) -> None:
         self.config = config
         self.transport = transport
         self.run_id = run_id or new_run_id()
         self.transport_name = transport_name
+        self.faults = faults or FaultPolicy()
+        self.report = report or (lambda line: None)
         self.plan: Plan | None = None
         self.descriptions: dict[str, DescribeReply] = {}
         self.round_trips = 0
+        self.interruptions: list[dict[str, Any]] = []
 
     # -- messaging -----------------------------------------------------------------------------------
     def _exchange(self, phase: Phase, requests: Mapping[str, Any], step: int | None) -> dict[str, Any]:
-        """Send messages to subsystems in parallel; decode replies; turn error replies into errors."""
-        raw = self.transport.exchange(phase, {n: encode(m) for n, m in requests.items()})
-        self.round_trips += 1
-        replies = {}
-        for name in requests:
+        """Send messages to subsystems in parallel and return every reply, decoded.
+
+        Error replies become :class:`SubsystemError`. A reply for another run or step is discarded with a
+        warning and the request sent again (a service answers a repeated step from its cache, so it never
+        steps twice). Silence is classified: a timeout means hung; no reply while the subsystem's liveliness
+        token is gone means killed or disconnected; no reply while the router is lost means waiting for the
+        router (up to ``faults.reconnect`` seconds). Anything else is retried with backoff.
+        """
+        pending = dict(requests)
+        replies: dict[str, Any] = {}
+        attempt, outage = 0, None
+        policy = self.faults
+        while True:
+            sent = time.monotonic()
             try:
-                msg = decode(raw[name])
-            except ProtocolError as exc:
-                raise SubsystemError(f"subsystem {name} sent an unreadable {phase} reply: {exc}",
-                                     subsystem=name, step=step, code="malformed") from exc
-            if isinstance(msg, ErrorReply):
-                raise SubsystemError(f"subsystem {name} refused the {phase} request: {msg.message}",
-                                     subsystem=name, step=step, code=msg.code)
-            if msg.run_id != self.run_id:
-                raise SubsystemError(f"subsystem {name} answered for run {msg.run_id!r}, not {self.run_id!r}",
-                                     subsystem=name, step=step, code="wrong_run")
-            replies[name] = msg
-        return replies
+                raw = self.transport.exchange(phase, {n: encode(m) for n, m in pending.items()})
+                silent: dict[str, str] = {}
+            except SubsystemUnavailable as exc:
+                if not exc.missing:
+                    raise
+                raw, silent = exc.replies, dict(exc.missing)
+            self.round_trips += 1
+            for name, data in raw.items():
+                msg = self._read_reply(name, data, phase, step)
+                if msg is None:
+                    silent[name] = "stale"
+                else:
+                    replies[name] = msg
+                    pending.pop(name)
+            if not pending:
+                if outage is not None:
+                    self._note_interruption(step, phase, "router", time.monotonic() - outage)
+                return replies
+            hung = [n for n, why in silent.items() if why == "timeout"]
+            if hung:
+                raise SubsystemUnavailable(
+                    f"subsystem {hung[0]} did not answer the {phase} request within {self._timeout():g} s: it "
+                    "is hung or overloaded (if its steps are legitimately slow, raise --timeout)",
+                    subsystem=hung[0], step=step, code="timeout")
+            if not self._connected():
+                now = time.monotonic()
+                if outage is None:
+                    outage = now
+                    self.report(f"  lost the connection to the router at step {step}; waiting up to "
+                                f"{policy.reconnect:g} s for it to come back")
+                if now - outage > policy.reconnect:
+                    raise TransportError(f"lost the connection to the router during the {phase} request of step "
+                                         f"{step}, and it did not come back within {policy.reconnect:g} s")
+                time.sleep(0.1)
+                continue
+            attempt += 1
+            time.sleep(policy.backoff * 2 ** min(attempt, 6))
+            gone = [n for n in pending if not self._alive(n)]
+            if gone and (attempt >= 2 or outage is None):
+                waited = time.monotonic() - sent
+                raise SubsystemUnavailable(
+                    f"subsystem {gone[0]} is gone: no reply to the {phase} request (after {waited:.2f} s) and its "
+                    "liveliness token was lost (process killed, crashed, hung past its lease, or disconnected)",
+                    subsystem=gone[0], step=step, code="gone")
+            if attempt > policy.retries:
+                name = next(iter(pending))
+                raise SubsystemUnavailable(f"subsystem {name} did not answer the {phase} request after "
+                                           f"{policy.retries + 1} attempts", subsystem=name, step=step)
+
+    def _read_reply(self, name: str, data: bytes, phase: str, step: int | None) -> Any:
+        """Decode one reply; None (with a warning) for a reply to another run or step."""
+        try:
+            msg = decode(data)
+        except ProtocolError as exc:
+            raise SubsystemError(f"subsystem {name} sent an unreadable {phase} reply: {exc}",
+                                 subsystem=name, step=step, code="malformed") from exc
+        if isinstance(msg, ErrorReply):
+            raise SubsystemError(f"subsystem {name} refused the {phase} request: {msg.message}",
+                                 subsystem=name, step=step, code=msg.code)
+        got = getattr(msg, "step", getattr(msg, "state", None))
+        if msg.run_id != self.run_id or (step is not None and got is not None and got != step):
+            log.warning("discarded a %s reply of subsystem %s for run %r step %s (expected run %r step %s)",
+                        phase, name, msg.run_id, got, self.run_id, step)
+            return None
+        return msg
+
+    def _note_interruption(self, step: int | None, phase: str, cause: str, seconds: float) -> None:
+        self.interruptions.append({"step": step, "phase": phase, "cause": cause, "seconds": round(seconds, 3)})
+        self.report(f"  the router is back after {seconds:.2f} s; continuing at step {step}")
+
+    def _connected(self) -> bool:
+        return bool(getattr(self.transport, "connected", lambda: True)())
+
+    def _alive(self, name: str) -> bool:
+        return bool(getattr(self.transport, "alive", lambda n: True)(name))
+
+    def _timeout(self) -> float:
+        return float(getattr(self.transport, "timeout", 0.0))
 
     # -- handshake -----------------------------------------------------------------------------------
     def handshake(self) -> Plan:
@@ -192,6 +294,10 @@ class Coordinator:
                     progress(k + 1, N)
             k = N
             message = f"completed {N} steps"
+            if self.interruptions:
+                message += (f"; rode out {len(self.interruptions)} loss(es) of the router ("
+                            + ", ".join(f"at step {i['step']} for {i['seconds']:.2f} s" for i in self.interruptions)
+                            + ")")
         except NonFiniteOutputError as exc:
             status, failed_step, culprit = "diverged", k, exc.subsystem
             message = f"diverged at step {k} (t = {k * cfg.dt:.6g} s): {exc}"
@@ -226,6 +332,7 @@ class Coordinator:
             steps_per_s=done / loop_s if loop_s > 0 else math.nan,
             round_trips=self.round_trips, round_trips_per_step=self.round_trips / max(done, 1),
             window_fallbacks=loop.fallbacks if loop is not None else 0,
+            interruptions=list(self.interruptions),
             failed_step=failed_step, subsystem=culprit,
             config=self.config.model_dump(mode="json", by_alias=True),
         )
@@ -431,9 +538,6 @@ class _Loop:
         replies = self.co._exchange("top", requests, self.state)
         for sp in targets:
             rep: TopReply = replies[sp.name]
-            if rep.state != self.state:
-                raise SubsystemError(f"subsystem {sp.name} answered for state {rep.state}, not {self.state}",
-                                     subsystem=sp.name, step=self.state, code="wrong_state")
             self._absorb(sp, rep.top, rep.jacobian, jacobian, h, dTdz, self.state)
             if sp.name in windowed:
                 assert w is not None
@@ -538,9 +642,6 @@ class _Loop:
         self.state = k + 1
         for sp in plan.subsystems:
             rep: StepReply = replies[sp.name]
-            if rep.step != k:
-                raise SubsystemError(f"subsystem {sp.name} answered for step {rep.step}, not {k}",
-                                     subsystem=sp.name, step=k, code="wrong_step")
             rows = rep.derivatives
             if [len(r) for r in rows] != list(sp.orders):
                 raise SubsystemError(f"subsystem {sp.name} returned derivatives of lengths "

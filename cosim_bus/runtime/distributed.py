@@ -14,6 +14,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -28,7 +29,7 @@ from ..transport.zenoh_bus import (
     send_stop,
     wait_for_subsystems,
 )
-from .coordinator import Coordinator, Progress, new_run_id
+from .coordinator import Coordinator, FaultPolicy, Progress, new_run_id
 from .loader import load_class
 from .results import RunSummary
 from .service import SubsystemService
@@ -45,11 +46,17 @@ def _quiet(_: str) -> None:
     pass
 
 
+#: A service's lease on its link, in ms: if it hangs, its liveliness token goes within about 2 s.
+SERVICE_LEASE_MS = 2000
+
+
 def serve(target: str, name: str, run_id: str, bus: BusOptions, *, publish: bool = True,
           report: Report = print) -> int:
     """Serve the class named by ``target`` as subsystem ``name`` until stopped (stop message or signal)."""
     cls = load_class(target, Path.cwd(), field="TARGET")
     service = SubsystemService(cls, name)
+    if not bus.config_file:
+        bus = replace(bus, extra=(("transport/link/tx/lease", SERVICE_LEASE_MS), *bus.extra))
     session = open_session(bus, report)
     with session, ServiceHost(session, service, run_id, publish=publish) as host:
         def on_signal(signum: int, _frame: Any) -> None:
@@ -65,7 +72,8 @@ def serve(target: str, name: str, run_id: str, bus: BusOptions, *, publish: bool
 
 
 def coordinate(system: SystemFile, bus: BusOptions, run_id: str, out_dir: Path, *, wait: float = 10.0,
-               timeout: float = 10.0, progress: Progress | None = None, report: Report = _quiet,
+               timeout: float = 2.0, faults: FaultPolicy | None = None,
+               progress: Progress | None = None, report: Report = _quiet,
                stop_services: bool = False, session: Any = None,
                abort: Callable[[], str | None] | None = None,
                on_ready: Callable[[Coordinator], None] | None = None) -> tuple[Coordinator, RunSummary]:
@@ -97,8 +105,9 @@ def coordinate(system: SystemFile, bus: BusOptions, run_id: str, out_dir: Path, 
                 f"subsystem{'s' if len(missing) > 1 else ''} {', '.join(missing)} not found on run {run_id!r} "
                 f"after {wait:g} s (found: {', '.join(sorted(found)) or 'none'}). Start "
                 f"{'them' if len(missing) > 1 else 'it'} with: {hints}", subsystem=missing[0])
-        transport = ZenohTransport(session, run_id, names, timeout)
-        co = Coordinator(system.config, transport, run_id=run_id, transport_name="zenoh")
+        transport = ZenohTransport(session, run_id, names, timeout, is_router=bus.mode == "router")
+        co = Coordinator(system.config, transport, run_id=run_id, transport_name="zenoh", faults=faults,
+                         report=report)
         for attempt in range(5):  # a token can arrive just before its queryables are routable
             try:
                 co.handshake()
@@ -139,8 +148,8 @@ def _absolute_target(source: str, base_dir: Path) -> str:
     return source
 
 
-def run_embedded(system: SystemFile, out_dir: Path, *, wait: float = 30.0, timeout: float = 10.0,
-                 progress: Progress | None = None, report: Report = _quiet,
+def run_embedded(system: SystemFile, out_dir: Path, *, wait: float = 30.0, timeout: float = 2.0,
+                 faults: FaultPolicy | None = None, progress: Progress | None = None, report: Report = _quiet,
                  child_mode: str = "client",
                  on_ready: Callable[[Coordinator], None] | None = None) -> tuple[Coordinator, RunSummary]:
     """The one-machine default: the coordinator's session is the router, each subsystem a child process.
@@ -180,7 +189,8 @@ def run_embedded(system: SystemFile, out_dir: Path, *, wait: float = 30.0, timeo
                             f"the run started; its log {log_path} ends with:\n    " + "\n    ".join(tail))
             return None
 
-        return coordinate(system, bus, run_id, out_dir, wait=wait, timeout=timeout, progress=progress,
+        return coordinate(system, bus, run_id, out_dir, wait=wait, timeout=timeout, faults=faults,
+                          progress=progress,
                           report=report, stop_services=True, session=session, abort=abort,
                           on_ready=on_ready)
     finally:
@@ -194,6 +204,7 @@ def _reap(children: list[tuple[str, subprocess.Popen[bytes], Path]], grace: floa
         try:
             proc.wait(max(0.0, deadline - time.monotonic()))
         except subprocess.TimeoutExpired:
+            proc.send_signal(signal.SIGCONT)  # a stopped (hung) process cannot act on SIGTERM
             proc.terminate()
     for _, proc, _ in children:
         try:

@@ -89,6 +89,7 @@ class RunSummary:
     round_trips: int
     round_trips_per_step: float
     window_fallbacks: int = 0  # round trips of exact z-queries made because a window did not serve
+    interruptions: list[dict[str, Any]] = field(default_factory=list)  # router losses the run rode out
     failed_step: int | None = None
     subsystem: str | None = None
     config: dict[str, Any] = field(default_factory=dict)

@@ -190,19 +190,50 @@ class ZenohTransport:
         Seconds to wait for each reply; a subsystem that has not replied by then is unavailable.
     """
 
-    def __init__(self, session: zenoh.Session, run_id: str, names: Iterable[str], timeout: float = 10.0) -> None:
+    def __init__(self, session: zenoh.Session, run_id: str, names: Iterable[str], timeout: float = 2.0,
+                 describe_timeout: float = 30.0, is_router: bool = False) -> None:
         self.session = session
         self.run_id = run_id
         self.timeout = timeout
+        self.names = list(names)
+        self.is_router = is_router
         self._queriers: dict[tuple[str, str], Any] = {}
-        for name in names:
+        for name in self.names:
             for phase in ("describe", "step", "top"):
                 self._queriers[(name, phase)] = session.declare_querier(
                     keys.sub_key(run_id, name, phase),
                     target=zenoh.QueryTarget.ALL,
                     consolidation=zenoh.ConsolidationMode.NONE,
-                    timeout=timeout,
+                    # creating a model may take a while; a step or a z-query must not
+                    timeout=max(timeout, describe_timeout) if phase == "describe" else timeout,
                 )
+        # who is alive, from the liveliness tokens, for telling a dead subsystem from a lost router
+        self._alive: set[str] = set()
+        self._lock = threading.Lock()
+        self._watch = session.liveliness().declare_subscriber(keys.sub_alive_all(run_id), self._on_token,
+                                                              history=True)
+
+    def _on_token(self, sample: zenoh.Sample) -> None:
+        name = keys.name_from_alive(str(sample.key_expr))
+        with self._lock:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._alive.add(name)
+            else:
+                self._alive.discard(name)
+
+    def alive(self, name: str) -> bool:
+        """Whether subsystem ``name``'s liveliness token is present."""
+        with self._lock:
+            return name in self._alive
+
+    def connected(self) -> bool:
+        """Whether this session reaches a router (always, when it is the router itself)."""
+        if self.is_router:
+            return True
+        try:
+            return bool(list(self.session.info.routers_zid()) or list(self.session.info.peers_zid()))
+        except zenoh.ZError:
+            return False
 
     def exchange(self, phase: Phase, requests: Mapping[str, bytes]) -> dict[str, bytes]:
         try:
@@ -213,7 +244,7 @@ class ZenohTransport:
         except zenoh.ZError as exc:
             raise TransportError(f"the {phase} request could not be sent: {exc}") from exc
         out: dict[str, bytes] = {}
-        missing: list[tuple[str, str]] = []
+        missing: dict[str, str] = {}
         for name, handler in pending.items():
             oks: list[bytes] = []
             errors: list[str] = []
@@ -229,17 +260,17 @@ class ZenohTransport:
                                      "stop the extra ones or give them another --name/--run",
                                      subsystem=name, code="duplicate")
             else:
-                why = (f"no reply within {self.timeout:g} s (hung or overloaded?)" if any("Timeout" in e
-                       for e in errors) else "no reply: the service is gone or was never reachable")
-                missing.append((name, why + (f" [{'; '.join(errors)}]" if errors and "Timeout" not in
-                                                 errors[0] else "")))
+                # a silent queryable gives one "Timeout" error at the deadline; no queryable, no reply at all
+                missing[name] = "timeout" if any("Timeout" in e for e in errors) else "no_reply"
         if missing:
-            text = "; ".join(f"subsystem {n}: {why}" for n, why in missing)
-            raise SubsystemUnavailable(f"{phase} request unanswered: {text}", subsystem=missing[0][0])
+            text = "; ".join(f"subsystem {n}: " + (f"no reply within {self.timeout:g} s" if why == "timeout"
+                                                   else "no reply") for n, why in missing.items())
+            raise SubsystemUnavailable(f"{phase} request unanswered: {text}", subsystem=next(iter(missing)),
+                                       code=next(iter(missing.values())), missing=missing, replies=out)
         return out
 
     def close(self) -> None:
-        for q in self._queriers.values():
+        for q in [*self._queriers.values(), self._watch]:
             try:
                 q.undeclare()
             except zenoh.ZError:

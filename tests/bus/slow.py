@@ -1,0 +1,25 @@
+"""The paper's subsystem A, slowed down so that a test can act while a run is under way."""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "services"))
+
+from paper_a import SubsystemA  # noqa: E402
+
+
+class SlowA(SubsystemA):
+    """SubsystemA whose every step takes at least ``delay`` seconds."""
+
+    def __init__(self, delay: float = 0.01, **parameters: Any) -> None:
+        super().__init__(**parameters)
+        self.delay = float(delay)
+
+    def step(self, t: float, dt: float, u: Mapping[str, float]) -> None:
+        time.sleep(self.delay)
+        super().step(t, dt, u)
