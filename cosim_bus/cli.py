@@ -61,11 +61,29 @@ def _print_plan(co: Any, cfg: Any) -> None:
         d = co.descriptions[s.name]
         outs = ", ".join(f"{o.name} (q={o.order})" for o in d.outputs)
         print(f"  subsystem {s.name}: {s.source}; outputs {outs}")
+    if cfg.junctions:
+        from .runtime.junctions import expand_junctions
+
+        for j in expand_junctions(cfg, co.descriptions).compiled:
+            who = f"; {', '.join(j.providers)} decide{'s' if len(j.providers) == 1 else ''} its common variable" \
+                if j.providers else ""
+            print(f"  junction {j.junction} ({j.kind}): {j.case}{who}")
     cons = ", ".join(f"{c} (index {r})" for c, r in zip(plan.constraints, plan.index))
     print(f"  boundary {', '.join(plan.boundary)}; constraints {cons}")
     c = cfg.coordinator
     print(f"  {cfg.run.steps} steps of dt = {cfg.run.dt:g} s to t = {cfg.run.t_end:g} s; "
           f"lambda = {c.lam:g}, n = {c.n}, eps0 = {c.eps0:g}, z-query {c.zquery}")
+
+
+def _prepare(co: Any, cfg: Any, quiet: bool) -> None:
+    """After the handshake, before step 0: refuse a system with junctions whose ds/dz is singular at the
+    initial point (a ConfigError naming junction and port), then print the plan."""
+    if cfg.junctions:
+        from .runtime.junctions import check_initial_jacobian
+
+        check_initial_jacobian(co)
+    if not quiet:
+        _print_plan(co, cfg)
 
 
 def _finish(summary: Any, out: Path, plots_wanted: bool) -> int:
@@ -81,6 +99,8 @@ def _finish(summary: Any, out: Path, plots_wanted: bool) -> int:
           f"{summary.round_trips_per_step:.3g} round trips per step")
     print(f"  {verdict} (tol {summary.tol:g}): late max|g| = {_fmt(summary.late_max_abs_g)}, "
           f"late max|s| = {_fmt(summary.late_max_abs_s)}, max|s| = {_fmt(summary.max_abs_s)}; final {z}")
+    if summary.diagnosis and summary.status == "completed":
+        print(f"  {summary.diagnosis}")
     files = ["results.csv", "summary.json"] + [p.name for p in plots]
     print(f"  results in {out}/: {', '.join(files)}")
     return 0 if summary.status == "completed" else 1
@@ -99,8 +119,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             co = memory_coordinator(system)
             co.handshake()
             say(f"cosim run {args.system}  (transport: memory, run {co.run_id})")
-            if not args.quiet:
-                _print_plan(co, cfg)
+            _prepare(co, cfg, args.quiet)
             summary = co.run(out, progress)
         else:
             from .runtime.distributed import run_embedded
@@ -108,8 +127,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             say(f"cosim run {args.system}  (transport: zenoh, one process per subsystem)")
             co, summary = run_embedded(system, out, wait=args.wait, timeout=args.timeout,
                                        faults=FaultPolicy(reconnect=args.reconnect), progress=progress,
-                                       report=say, on_ready=None if args.quiet else
-                                       (lambda c: _print_plan(c, cfg)))
+                                       report=say, on_ready=lambda c: _prepare(c, cfg, args.quiet))
     except ConfigError as exc:
         raise ConfigError(exc.problems, source=args.system) from None
     return _finish(summary, out, not args.no_plots)
@@ -127,7 +145,7 @@ def cmd_coordinate(args: argparse.Namespace) -> int:
                                  faults=FaultPolicy(reconnect=args.reconnect),
                                  progress=_ProgressLine(sys.stderr.isatty() and not args.quiet), report=say,
                                  stop_services=args.stop_services,
-                                 on_ready=None if args.quiet else (lambda c: _print_plan(c, system.config)))
+                                 on_ready=lambda c: _prepare(c, system.config, args.quiet))
     except ConfigError as exc:
         raise ConfigError(exc.problems, source=args.system) from None
     return _finish(summary, out, not args.no_plots)
@@ -197,6 +215,27 @@ def cmd_watch(args: argparse.Namespace) -> int:
                 break
         for s in subs:
             s.undeclare()
+    return 0
+
+
+def cmd_describe(args: argparse.Namespace) -> int:
+    import json
+
+    from .runtime.junctions import describe_system, render
+    from .runtime.local import memory_coordinator
+
+    system = load_system(args.system, args.set)
+    try:
+        info, problem = describe_system(memory_coordinator(system))
+        if args.json:
+            print(json.dumps(info, indent=2))
+        else:
+            print(f"cosim describe {args.system}  (in-memory handshake; nothing is stepped)")
+            print("\n".join(render(info)))
+        if problem is not None:
+            raise problem
+    except ConfigError as exc:
+        raise ConfigError(exc.problems, source=args.system) from None
     return 0
 
 
@@ -277,6 +316,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timeout", type=float, default=None, metavar="S", help="stop watching after S seconds")
     bus_flags(p)
     p.set_defaults(func=cmd_watch)
+
+    p = sub.add_parser("describe", help="print what a system compiles into (boundary variables, constraints "
+                       "and their index, ordinary links) without stepping")
+    p.add_argument("system", metavar="SYSTEM.toml")
+    p.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE",
+                   help="override a value of the system file (repeatable)")
+    p.add_argument("--json", action="store_true", help="print the compiled structure as JSON")
+    p.set_defaults(func=cmd_describe)
 
     p = sub.add_parser("plot", help="redraw the PNG plots of a run directory")
     p.add_argument("run_dir", metavar="DIR")

@@ -7,12 +7,17 @@
     [[subsystem]]  name, source, [subsystem.parameters], [subsystem.inputs]
     [[boundary]]   name, initial
     [[constraint]] name, b0, outputs = {"A.y" = 1.0, ...}, boundary = {z = 1.0, ...}
+    [[junction]]   name, kind, initial, eliminate, [[junction.bond]] (subsystem, effort, flow, sign, ...)
+
+A ``[[junction]]`` declares a bond-graph junction by its bonds; the handshake compiles it into boundary
+variables, constraints and input links (``cosim_bus.numerics.junctions``).
 
 An input is fed by a boundary variable (``u = "z"``), by another subsystem's output (``u = "B.y"``) or by
 an affine combination (``u = { from = ["z", "B.y"], gain = [1.0, -2.0], offset = 0.5 }``).
 
 ``--set TABLE.KEY=VALUE`` overrides any value before validation; entries of the array tables are chosen
-by name: ``--set subsystem.A.parameters.fct=atan``, ``--set boundary.z.initial=10``. Unknown keys are
+by name: ``--set subsystem.A.parameters.fct=atan``, ``--set boundary.z.initial=10``, the bonds of a
+junction by subsystem: ``--set junction.node.bond.C1.initial=0.5``. Unknown keys are
 errors. :func:`load_system` raises one :class:`ConfigError` listing every problem it found.
 """
 
@@ -36,6 +41,8 @@ __all__ = [
     "SubsystemSpec",
     "BoundarySpec",
     "ConstraintSpec",
+    "BondSpec",
+    "JunctionSpec",
     "SystemConfig",
     "SystemFile",
     "load_system",
@@ -82,6 +89,10 @@ class CoordinatorSettings(_Table):
     jacobian: Literal["auto", "fd"] = Field(
         "auto", description="auto: analytic dy^(q)/du where a subsystem offers it; fd: always differences")
     s_limit: Positive = Field(1e6, description="|s| above this stops the run as diverged")
+    diverge_window: int = Field(10, ge=2, le=10_000,
+                                description="|s| rising at each of this many steps in a row ...")
+    diverge_growth: float = Field(100.0, gt=1, allow_inf_nan=False,
+                                  description="... by this factor overall stops the run as diverged")
 
 
 class InputLink(_Table):
@@ -126,6 +137,40 @@ class ConstraintSpec(_Table):
     boundary: dict[str, Finite] = Field(default_factory=dict, description="{z = coefficient}")
 
 
+class BondSpec(_Table):
+    """``[[junction.bond]]``: the ports of one subsystem on a junction; causality comes from its description."""
+
+    subsystem: Name
+    effort: Name | None = Field(None, description="port carrying the effort (voltage, pressure, force)")
+    flow: Name | None = Field(None, description="port carrying the flow (current, mass flow, velocity)")
+    displacement: Name | None = Field(
+        None, description="common-flow junction: an output with the time integral of the flow (a position); "
+        "when every flow provider names one, their equality rows compare displacements (drift-free)")
+    momentum: Name | None = Field(
+        None, description="common-effort junction: an output with the time integral of the effort")
+    sign: Literal[1, -1] = Field(
+        1, description="1: the summed variable (flow at a common-effort junction, effort at a common-flow "
+        "one) is counted into this element; -1: the port counts it out of the element")
+    initial: Finite | None = Field(
+        None, description="initial value of this element's summed input when it becomes a boundary variable "
+        "(vector conflict)")
+
+
+class JunctionSpec(_Table):
+    """``[[junction]]``: a common-effort (0) or common-flow (1) junction joining two or more bonds."""
+
+    name: Name
+    kind: Literal["common-effort", "common-flow"] = Field(
+        description="common-effort (0-junction: efforts equal, flows sum to zero) or common-flow "
+        "(1-junction: flows equal, efforts sum to zero)")
+    initial: Finite | None = Field(
+        None, description="initial value of the common variable when no bond outputs it (scalar conflict)")
+    eliminate: bool = Field(
+        False, description="vector conflict: solve the Kirchhoff row for the last provider's summed input "
+        "(one boundary variable and one constraint fewer, the paper's Eq. 2)")
+    bonds: list[BondSpec] = Field(alias="bond", min_length=2)
+
+
 class SystemConfig(_Table):
     """A whole system file."""
 
@@ -135,6 +180,7 @@ class SystemConfig(_Table):
     subsystems: list[SubsystemSpec] = Field(alias="subsystem", min_length=1)
     boundaries: list[BoundarySpec] = Field(default_factory=list, alias="boundary")
     constraints: list[ConstraintSpec] = Field(default_factory=list, alias="constraint")
+    junctions: list[JunctionSpec] = Field(default_factory=list, alias="junction")
 
     def subsystem(self, name: str) -> SubsystemSpec:
         return next(s for s in self.subsystems if s.name == name)
@@ -153,10 +199,11 @@ class SystemFile:
 
 
 # -- loading ------------------------------------------------------------------------------------------
-_ARRAYS = {"subsystem", "boundary", "constraint"}
+_ARRAYS = {"subsystem", "boundary", "constraint", "junction"}
 _TABLES: dict[str, type[BaseModel]] = {
     "": SystemConfig, "run": RunSettings, "coordinator": CoordinatorSettings,
     "subsystem": SubsystemSpec, "boundary": BoundarySpec, "constraint": ConstraintSpec,
+    "junction": JunctionSpec, "bond": BondSpec,
 }
 
 
@@ -209,11 +256,12 @@ def apply_overrides(raw: dict[str, Any], overrides: Iterable[str]) -> list[str]:
         node: Any = raw
         for i, part in enumerate(parts[:-1]):
             if isinstance(node, list):
-                match = [e for e in node if isinstance(e, dict) and e.get("name") == part]
+                # entries by name; the bonds of a junction by their subsystem
+                match = [e for e in node if isinstance(e, dict) and e.get("name", e.get("subsystem")) == part]
                 if not match and part.isdigit() and int(part) < len(node):
                     match = [node[int(part)]]
                 if not match:
-                    names = ", ".join(str(e.get("name")) for e in node if isinstance(e, dict))
+                    names = ", ".join(str(e.get("name", e.get("subsystem"))) for e in node if isinstance(e, dict))
                     problems.append(f"--set {key}: no [[{parts[i - 1]}]] named {part!r} (have: {names})")
                     break
                 node = match[0]
@@ -273,7 +321,7 @@ def _explain(exc: ValidationError, raw: dict[str, Any]) -> list[str]:
         for i, part in enumerate(loc):
             if isinstance(part, int) and isinstance(node, list):
                 entry = node[part] if part < len(node) else {}
-                name = entry.get("name") if isinstance(entry, dict) else None
+                name = entry.get("name", entry.get("subsystem")) if isinstance(entry, dict) else None
                 words.append(str(name) if isinstance(name, str) else f"#{part + 1}")
                 node = entry
                 continue
@@ -281,7 +329,7 @@ def _explain(exc: ValidationError, raw: dict[str, Any]) -> list[str]:
                 unions.append((".".join(words), _fits(part, node)))
                 model = _MODELS.get(part, model)
                 continue
-            if i == 0 and i < len(loc) - 1:
+            if (i == 0 or part == "bond") and i < len(loc) - 1:
                 model = _TABLES.get(str(part), model)
             words.append(str(part))
             node = node.get(part) if isinstance(node, dict) else None
@@ -315,7 +363,8 @@ def cross_check(config: SystemConfig) -> list[str]:
     bounds = {b.name for b in config.boundaries}
     for table, names in (("subsystem", [s.name for s in config.subsystems]),
                          ("boundary", [b.name for b in config.boundaries]),
-                         ("constraint", [c.name for c in config.constraints])):
+                         ("constraint", [c.name for c in config.constraints]),
+                         ("junction", [j.name for j in config.junctions])):
         for n in sorted({n for n in names if names.count(n) > 1}):
             problems.append(f"{table}.{n}: the name is used by more than one [[{table}]]; rename one")
 
@@ -354,12 +403,54 @@ def cross_check(config: SystemConfig) -> list[str]:
         problems.append(
             f"there are {len(config.boundaries)} [[boundary]] variables and {len(config.constraints)} "
             "[[constraint]] rows: the coordinator needs exactly one constraint per boundary variable")
-    if not config.boundaries:
+    if not config.boundaries and not config.junctions:
         problems.append("no [[boundary]] variable: declare at least one, with a [[constraint]] for it")
+    problems += _check_junctions(config)
     steps = config.run.t_end / config.run.dt
     if abs(steps - round(steps)) > 1e-9 * max(1.0, steps) or round(steps) < 1:
         problems.append(f"run.t_end: {config.run.t_end} is not a whole number of steps of run.dt = "
                         f"{config.run.dt}; make t_end a multiple of dt")
     if not math.isfinite(steps) or steps > 1e9:
         problems.append("run.t_end / run.dt: more than 1e9 steps; increase dt or shorten t_end")
+    return problems
+
+
+def _check_junctions(config: SystemConfig) -> list[str]:
+    """What the file alone says about the junctions (causality needs the subsystems' descriptions)."""
+    problems: list[str] = []
+    subs = {s.name: s for s in config.subsystems}
+    owner: dict[str, str] = {}  # SUBSYSTEM.PORT -> the junction whose bond names it
+    for j in config.junctions:
+        for b in j.bonds:
+            where = f"junction.{j.name}.bond.{b.subsystem}"
+            if b.subsystem not in subs:
+                problems.append(f"{where}: no subsystem named {b.subsystem!r} (have: {', '.join(sorted(subs))})")
+                continue
+            ports = [p for p in (b.effort, b.flow, b.displacement, b.momentum) if p is not None]
+            if b.effort is None and b.flow is None and (b.displacement is None) == (b.momentum is None):
+                problems.append(f"{where}: names no port; give 'effort' and/or 'flow'")
+            if b.displacement is not None and j.kind == "common-effort":
+                problems.append(f"{where}.displacement: the integral of the flow is compared only at a "
+                                "common-flow junction; use 'momentum' (the integral of the effort) here")
+            if b.momentum is not None and j.kind == "common-flow":
+                problems.append(f"{where}.momentum: the integral of the effort is compared only at a "
+                                "common-effort junction; use 'displacement' (the integral of the flow) here")
+            for p in ports:
+                if ports.count(p) > 1:
+                    problems.append(f"{where}: port {p!r} is named twice; each of its ports carries one variable")
+                    break
+            for p in dict.fromkeys(ports):
+                ref = f"{b.subsystem}.{p}"
+                if ref in owner:
+                    other = owner[ref]
+                    problems.append(
+                        f"{where}: port {ref} is already a bond of junction {other}" +
+                        (" (twice in this junction)" if other == j.name else "") +
+                        "; a port is one end of one bond: give each junction its own port of "
+                        f"{b.subsystem}, or join the elements at one junction")
+                else:
+                    owner[ref] = j.name
+                if p in subs[b.subsystem].inputs:
+                    problems.append(f"subsystem.{b.subsystem}.inputs.{p}: the input is also a bond port of "
+                                    f"junction {j.name}, which feeds it; remove one of the two")
     return problems

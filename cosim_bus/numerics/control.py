@@ -23,6 +23,9 @@ __all__ = [
     "UpdateResult",
     "Oracle",
     "multirate_update",
+    "StepRecord",
+    "growing",
+    "diagnose",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -87,6 +90,8 @@ class UpdateResult:
     s: FloatArray  # (p,) s(x_{k+1}, z_{k+1})
     remnant: float  # max over the fast iterations of ||J^-1 R||_inf
     evaluations: int  # oracle calls made (the first, given, not counted)
+    saturated: int = 0  # fast iterations whose Newton step was cut to eps0
+    jacobian: float = math.nan  # smallest |singular value| of J met, a measure of how well s responds to z
 
 
 def multirate_update(
@@ -127,9 +132,13 @@ def multirate_update(
     z = np.asarray(z, dtype=float)
     s = np.asarray(s, dtype=float)
     remnant = 0.0
-    evaluations = 0
+    evaluations = saturated = 0
+    j_min = _smallest_singular(J)
     for i in range(n):
-        delta = saturate(newton_direction(J, s), eps0)
+        delta0 = newton_direction(J, s)
+        delta = saturate(delta0, eps0)
+        if float(np.abs(delta0).max()) > eps0:
+            saturated += 1
         if float(np.abs(delta).max()) <= _NOOP * max(1.0, float(np.abs(z).max())):
             break  # z would not change beyond round-off: the remaining iterations are no-ops
         z_next = z + delta
@@ -145,4 +154,59 @@ def multirate_update(
         z, s = z_next, s_next
         if J_next is not None:
             J = J_next
-    return UpdateResult(z=z, s=s, remnant=remnant, evaluations=evaluations)
+            j_min = min(j_min, _smallest_singular(J))
+    return UpdateResult(z=z, s=s, remnant=remnant, evaluations=evaluations, saturated=saturated, jacobian=j_min)
+
+
+def _smallest_singular(J: FloatArray) -> float:
+    J = np.atleast_2d(J)
+    return abs(float(J[0, 0])) if J.shape == (1, 1) else float(np.linalg.svd(J, compute_uv=False)[-1])
+
+
+@dataclass(frozen=True)
+class StepRecord:
+    """What the divergence monitor keeps of one macro step."""
+
+    s: float  # max |s| after the step
+    saturated: float  # fraction of the n fast iterations cut to eps0
+    remnant: float  # max ||J^-1 R|| of the step
+    jacobian: float  # smallest |J| met in the step
+
+
+def growing(history: list[StepRecord], window: int, growth: float, floor: float) -> bool:
+    """|s| rose at every one of the last ``window`` steps, by ``growth`` overall, and is above ``floor``."""
+    if len(history) <= window:
+        return False
+    recent = [h.s for h in history[-window - 1:]]
+    rising = all(b > a for a, b in zip(recent, recent[1:]))
+    return rising and recent[-1] > floor and recent[-1] >= growth * max(recent[0], np.finfo(float).tiny)
+
+
+def diagnose(history: list[StepRecord], n: int, eps0: float, lam: float) -> str:
+    """Which parameter to change, by the paper's convergence condition (Eq. 50), from recent steps.
+
+    Eq. 50 asks, roughly, that n eps0 exceed the drift of s per step (seen as Newton steps cut to eps0)
+    and that the remnant |J^-1 R| stay below eps0 (else the update overshoots where s is nonlinear in z).
+    A small |J| (it scales as lambda^(r-1)) makes both worse.
+    """
+    if not history:
+        return ""
+    recent = history[-20:]
+    sat = float(np.mean([h.saturated for h in recent]))
+    rem = max(h.remnant for h in recent)
+    jac = min(h.jacobian for h in recent)
+    advice = []
+    if rem > eps0:
+        advice.append(f"the remnant |J^-1 R| reached {rem:.3g} > eps0 = {eps0:g}: s is too nonlinear in z over one "
+                      "update, so lower eps0 (and raise n to keep n * eps0)")
+    if sat >= 0.5:
+        advice.append(f"{100 * sat:.0f} % of the fast iterations were cut to eps0: z cannot follow the drift of s "
+                      f"with n * eps0 = {n * eps0:g} per step, so raise n (or eps0, if the remnant allows)")
+    if jac < 1e-3:
+        advice.append(f"|ds/dz| fell to {jac:.3g}: with lambda = {lam:g} s barely responds to z, so raise lambda "
+                      "(J scales as lambda^(r-1)) or raise n")
+    if not advice:
+        advice.append(f"no single cause stands out (cut iterations {100 * sat:.0f} %, remnant {rem:.3g}, "
+                      f"|J| {jac:.3g}); check the subsystems' step size and stability")
+    return "; ".join(advice)
+

@@ -34,6 +34,7 @@ from ..errors import (
     TransportError,
 )
 from ..numerics import chebyshev, fd_steps, multirate_update
+from ..numerics.control import StepRecord, diagnose, growing
 from ..protocol import (
     DescribeReply,
     DescribeRequest,
@@ -79,11 +80,14 @@ class FaultPolicy:
         Times an unanswered request is sent again while its subsystem still looks alive.
     backoff
         First pause between attempts, in seconds; it doubles with every attempt.
+    grace
+        Seconds to wait, when a subsystem's token vanished, for the session to notice a lost router.
     """
 
     reconnect: float = 10.0
     retries: int = 4
     backoff: float = 0.05
+    grace: float = 0.5  # before a vanished token counts as a dead subsystem, time to notice a lost router
 
 
 def new_run_id() -> str:
@@ -177,6 +181,10 @@ class Coordinator:
             gone = [n for n in pending if not self._alive(n)]
             if gone and (attempt >= 2 or outage is None):
                 waited = time.monotonic() - sent
+                # a lost router takes every token with it, and the session may not know it yet
+                time.sleep(policy.grace)
+                if not self._connected():
+                    continue
                 raise SubsystemUnavailable(
                     f"subsystem {gone[0]} is gone: no reply to the {phase} request (after {waited:.2f} s) and its "
                     "liveliness token was lost (process killed, crashed, hung past its lease, or disconnected)",
@@ -215,6 +223,15 @@ class Coordinator:
 
     def _timeout(self) -> float:
         return float(getattr(self.transport, "timeout", 0.0))
+
+    def _diagnosis(self, loop: _Loop | None) -> str:
+        """What to change, by the paper's convergence condition (Eq. 50), from the run's recent steps."""
+        co = self.config.coordinator
+        head = f"By the convergence condition (paper Eq. 50) with lambda = {co.lam:g}, n = {co.n}, eps0 = {co.eps0:g}: "
+        if loop is None or not loop.history:
+            return head + ("raise n * eps0 if z cannot follow the drift of s, lower eps0 if the remnant |J^-1 R| "
+                           "exceeds eps0, or raise lambda if J is too small")
+        return head + diagnose(loop.history, co.n, co.eps0, co.lam)
 
     # -- handshake -----------------------------------------------------------------------------------
     def handshake(self) -> Plan:
@@ -303,7 +320,7 @@ class Coordinator:
             message = f"diverged at step {k} (t = {k * cfg.dt:.6g} s): {exc}"
         except DivergenceError as exc:
             status, failed_step, culprit = "diverged", k, exc.subsystem
-            message = f"diverged at step {k} (t = {k * cfg.dt:.6g} s): {exc}. {_advice(co)}"
+            message = f"diverged at step {k} (t = {k * cfg.dt:.6g} s): {exc}. {self._diagnosis(loop)}"
         except NumericalError as exc:
             status, failed_step, culprit = "failed", k, exc.subsystem
             message = f"failed at step {k} (t = {k * cfg.dt:.6g} s): {exc}"
@@ -321,6 +338,7 @@ class Coordinator:
         loop_s = time.perf_counter() - t_loop
         done = writer.rows - 1 if writer.rows else 0
         converged = (status == "completed" and stats.late_g < cfg.tol and stats.late_s < cfg.tol)
+        diagnosis = "" if converged or status == "failed" else self._diagnosis(loop)
         summary = RunSummary(
             status=status, message=message, run_id=self.run_id, transport=self.transport_name,
             steps=done, steps_planned=N, dt=cfg.dt, t_end=cfg.t_end, t_reached=done * cfg.dt,
@@ -332,7 +350,7 @@ class Coordinator:
             steps_per_s=done / loop_s if loop_s > 0 else math.nan,
             round_trips=self.round_trips, round_trips_per_step=self.round_trips / max(done, 1),
             window_fallbacks=loop.fallbacks if loop is not None else 0,
-            interruptions=list(self.interruptions),
+            interruptions=list(self.interruptions), diagnosis=diagnosis,
             failed_step=failed_step, subsystem=culprit,
             config=self.config.model_dump(mode="json", by_alias=True),
         )
@@ -357,10 +375,7 @@ def _finite_or_none(v: float) -> float | None:
     return v if math.isfinite(v) else None
 
 
-def _advice(co: Any) -> str:
-    return (f"Check the convergence condition (paper Eq. 50) with lambda = {co.lam:g}, n = {co.n}, "
-            f"eps0 = {co.eps0:g}: raise n * eps0 if z cannot follow the drift of s, lower eps0 if the "
-            "remnant |J^-1 R| exceeds eps0, or raise lambda if J is too small")
+
 
 
 class _Stats:
@@ -426,6 +441,9 @@ class _Loop:
         self.cap = np.full(len(plan.boundary), self.n * self.eps0)  # widest window that fitted lately
         self.fallbacks = 0
         self.last_dTdz: FloatArray | None = None
+        self.history: list[StepRecord] = []
+        self.diverge_window, self.diverge_growth = settings.diverge_window, settings.diverge_growth
+        self.tol = co.config.run.tol
 
     # values -----------------------------------------------------------------------------------------
     def _outputs(self) -> FloatArray:
@@ -708,4 +726,11 @@ class _Loop:
         self.g = self.maps.g(self.d, self.T, res.z)
         self.y = self._outputs()
         self.recent_dz = (self.recent_dz + [res.z - z])[-3:]
+        self.history.append(StepRecord(s=float(np.abs(res.s).max()), saturated=res.saturated / self.n,
+                                       remnant=res.remnant, jacobian=res.jacobian))
+        del self.history[:-200]
+        if growing(self.history, self.diverge_window, self.diverge_growth, self.tol):
+            first, last = self.history[-self.diverge_window - 1].s, self.history[-1].s
+            raise DivergenceError(f"|s| grew at each of the last {self.diverge_window} steps, from {first:.3g} to "
+                                  f"{last:.3g}", step=k)
         return res.z, res.remnant

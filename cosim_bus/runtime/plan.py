@@ -16,6 +16,7 @@ from ..config import SystemConfig
 from ..errors import ConfigError
 from ..numerics import ConstraintMaps, build_constraint_maps, dae_index
 from ..protocol import DescribeReply
+from .junctions import expand_junctions
 
 __all__ = ["SubsystemPlan", "Plan", "compile_plan"]
 
@@ -70,6 +71,8 @@ def compile_plan(config: SystemConfig, descriptions: Mapping[str, DescribeReply]
     ConfigError
         Listing every unknown port, unconnected input, and constraint the subsystems cannot serve.
     """
+    # [[junction]] tables become boundary variables, constraints and input links (hand-written ones first)
+    config = expand_junctions(config, descriptions).config
     problems: list[str] = []
     bnames = [b.name for b in config.boundaries]
     bidx = {b: i for i, b in enumerate(bnames)}

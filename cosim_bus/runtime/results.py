@@ -90,6 +90,7 @@ class RunSummary:
     round_trips_per_step: float
     window_fallbacks: int = 0  # round trips of exact z-queries made because a window did not serve
     interruptions: list[dict[str, Any]] = field(default_factory=list)  # router losses the run rode out
+    diagnosis: str = ""  # for a run that diverged or did not converge: which parameter to change
     failed_step: int | None = None
     subsystem: str | None = None
     config: dict[str, Any] = field(default_factory=dict)
