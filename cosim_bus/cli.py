@@ -125,8 +125,9 @@ def cmd_run(args: argparse.Namespace) -> int:
             from .runtime.distributed import run_embedded
 
             say(f"cosim run {args.system}  (transport: zenoh, one process per subsystem)")
-            co, summary = run_embedded(system, out, wait=args.wait, timeout=args.timeout,
-                                       faults=FaultPolicy(reconnect=args.reconnect), progress=progress,
+            faults = FaultPolicy(reconnect=args.reconnect, resume=args.resume_wait)
+            co, summary = run_embedded(system, out, wait=args.wait, timeout=args.timeout, faults=faults,
+                                       progress=progress,
                                        report=say, on_ready=lambda c: _prepare(c, cfg, args.quiet))
     except ConfigError as exc:
         raise ConfigError(exc.problems, source=args.system) from None
@@ -142,7 +143,7 @@ def cmd_coordinate(args: argparse.Namespace) -> int:
     say(f"cosim coordinate {args.system}  (run {args.run!r})")
     try:
         co, summary = coordinate(system, _bus(args), args.run, out, wait=args.wait, timeout=args.timeout,
-                                 faults=FaultPolicy(reconnect=args.reconnect),
+                                 faults=FaultPolicy(reconnect=args.reconnect, resume=args.resume_wait),
                                  progress=_ProgressLine(sys.stderr.isatty() and not args.quiet), report=say,
                                  stop_services=args.stop_services,
                                  on_ready=lambda c: _prepare(c, system.config, args.quiet))
@@ -154,7 +155,8 @@ def cmd_coordinate(args: argparse.Namespace) -> int:
 def cmd_serve(args: argparse.Namespace) -> int:
     from .runtime.distributed import serve
 
-    return serve(args.target, args.name, args.run, _bus(args), publish=not args.no_publish)
+    return serve(args.target, args.name, args.run, _bus(args), publish=not args.no_publish,
+                 state_dir=Path(args.state_dir) if args.state_dir else None)
 
 
 def cmd_router(args: argparse.Namespace) -> int:
@@ -282,6 +284,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help="seconds to wait for each reply before a subsystem counts as hung (default 2)")
         p.add_argument("--reconnect", type=float, default=10.0, metavar="S",
                        help="seconds to wait for a lost router to come back before the run fails (default 10)")
+        p.add_argument("--resume-wait", type=float, default=30.0, metavar="S",
+                       help="seconds to wait for a lost subsystem that keeps checkpoints (default 30; 0: fail)")
 
     p = sub.add_parser("run", help="run a system: router, one process per subsystem and the coordinator here")
     system_flags(p)
@@ -302,6 +306,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--name", required=True, help="the subsystem's name in the system file")
     p.add_argument("--run", default="default", metavar="RUN", help="run id to serve (default: default)")
     p.add_argument("--no-publish", action="store_true", help="do not publish outputs after each step")
+    p.add_argument("--state-dir", metavar="DIR", help="keep checkpoints here (for a class that can save and "
+                   "restore its state), so that the run can resume if this service is restarted")
     bus_flags(p)
     p.set_defaults(func=cmd_serve)
 

@@ -26,6 +26,8 @@ from .protocol.messages import (
     DescribeReply,
     DescribeRequest,
     ErrorReply,
+    RestoreReply,
+    RestoreRequest,
     StepReply,
     StepRequest,
     TopReply,
@@ -45,6 +47,8 @@ MESSAGES: dict[str, type[BaseModel]] = {
     "step_reply": StepReply,
     "top_request": TopRequest,
     "top_reply": TopReply,
+    "restore_request": RestoreRequest,
+    "restore_reply": RestoreReply,
     "error_reply": ErrorReply,
 }
 

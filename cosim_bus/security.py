@@ -242,6 +242,8 @@ def access_control(runs: Sequence[str], subsystems: Sequence[str], ids: Identiti
             _rule(f"{sid}-queries", "egress", ["query"], own),
             _rule(f"{sid}-token", "ingress", ["liveliness_token"], [keys.sub_alive(run, name) for run in runs]),
             _rule(f"{sid}-out", "ingress", ["put"], [keys.sub_out(run, name) for run in runs]),
+            # who subscribes to its outputs: without it a publisher may drop its samples at the source
+            _rule(f"{sid}-out-subs", "egress", ["declare_subscriber"], [keys.sub_out(run, name) for run in runs]),
             _rule(f"{sid}-stop-sub", "ingress", ["declare_subscriber"], stops),
             _rule(f"{sid}-stop", "egress", ["put"], stops),
         ]
@@ -258,6 +260,9 @@ def access_control(runs: Sequence[str], subsystems: Sequence[str], ids: Identiti
     rules += [
         _rule(f"{cid}-query", "ingress", ["query"], every),
         _rule(f"{cid}-replies", "egress", ["reply"], every),
+        # where the queryables and the subscribers are: a client sends nothing where it knows of none
+        _rule(f"{cid}-queryables", "egress", ["declare_queryable"], every),
+        _rule(f"{cid}-subscribers", "egress", ["declare_subscriber"], stops + status),
         # seeing who is there: the liveliness subscriber (its history comes as a liveliness query)
         _rule(f"{cid}-alive-sub", "ingress", ["declare_liveliness_subscriber", "liveliness_query"], alive),
         _rule(f"{cid}-alive", "egress", ["liveliness_token", "reply"], alive + tokens),

@@ -25,6 +25,10 @@ Rules
    message naming the subsystem, the output and the step.
 8. **No globals, no I/O in the hot path.** Two instances of the class must not share state; the service
    may create a fresh instance for every run.
+9. **save_state() / restore_state(data) are optional**: bytes that capture the whole state, and their
+   inverse. A subsystem that offers them can be restarted mid-run: its service keeps checkpoints on its
+   own disk (``cosim serve --state-dir DIR``; they never cross the bus) and the coordinator resumes the
+   run from the last completed step.
 """
 
 from __future__ import annotations
@@ -108,7 +112,20 @@ class Subsystem:
         """Optional: ``{output: {input: d y^(q) / d u}}`` (rule 6)."""
         raise NotImplementedError
 
+    def save_state(self) -> bytes:
+        """Optional: the whole state as bytes (rule 9)."""
+        raise NotImplementedError
+
+    def restore_state(self, data: bytes) -> None:
+        """Optional: set the state from :meth:`save_state`'s bytes (rule 9)."""
+        raise NotImplementedError
+
     @classmethod
     def offers_jacobian(cls) -> bool:
         """True when the class overrides :meth:`top_jacobian`."""
         return cls.top_jacobian is not Subsystem.top_jacobian
+
+    @classmethod
+    def offers_checkpoints(cls) -> bool:
+        """True when the class overrides both :meth:`save_state` and :meth:`restore_state`."""
+        return cls.save_state is not Subsystem.save_state and cls.restore_state is not Subsystem.restore_state

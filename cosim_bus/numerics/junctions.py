@@ -16,7 +16,8 @@ Causality decides the case::
                                         P's summed input <- -(1/sign_P) sum_j sign_j f_j  (ordinary links)
     none                                scalar conflict: z = the common variable, fed to every receiver;
                                         g = sum_j sign_j f_j = 0,  index 1 + min q
-    p >= 2                              vector conflict: z_i = the summed input of provider i;
+    p >= 2                              vector conflict: z_i = the value at provider i's summed
+                                        input port (its flow into the element is sign_i z_i);
                                         g_i = e_1 - e_(i+1)  (i = 1..p-1, index 1 + min(q_1, q_(i+1)));
                                         g_p = sum_i sign_i z_i + sum_j sign_j f_j = 0  (index 1);
                                         receivers' common inputs <- e_1 (ordinary links)
@@ -366,7 +367,9 @@ def _compile_one(j: Junction, problems: list[str], taken_b: set[str], taken_c: s
         base = f"{j.name}_{b.subsystem}" + (f"_{b.summed.name}" if b.subsystem in dup else "")
         zname[id(b)] = name(base, taken_b, "boundary")
         variables.append(Variable(zname[id(b)], 0.0 if b.initial is None else b.initial,
-                                  f"the {summed} into {b.subsystem}", (b.ref(b.summed),)))
+                                  f"the {summed} at {b.ref(b.summed)}" + ("" if b.sign == 1 else ", counted out of "
+                                                                          f"{b.subsystem}"),
+                                  (b.ref(b.summed),)))
     rows = []
     what = integral if use_integral else common
     for b in others:
@@ -375,7 +378,7 @@ def _compile_one(j: Junction, problems: list[str], taken_b: set[str], taken_c: s
                               "constraint"),
                         ((compared(ref), 1.0), (compared(b), -1.0)), (),
                         f"equal {what}s: {compared(ref)} - {compared(b)} = 0"))
-    links = [Link(b.subsystem, b.summed.name, ((zname[id(b)], 1.0 / b.sign),),  # type: ignore[union-attr]
+    links = [Link(b.subsystem, b.summed.name, ((zname[id(b)], 1.0),),  # type: ignore[union-attr]
                   f"boundary variable {zname[id(b)]}") for b in free if b is not eliminated]
     links += [Link(b.subsystem, b.common.name, ((ref.ref(ref.common), 1.0),),  # type: ignore[union-attr,arg-type]
                    f"the {common} of {ref.subsystem}") for b in feeds_common]

@@ -5,6 +5,7 @@ All keys live under ``cosim/<run>/``, so concurrent runs on one router never mix
     cosim/<run>/sub/<name>/describe     queryable of subsystem <name>: DescribeRequest
     cosim/<run>/sub/<name>/step         queryable: StepRequest
     cosim/<run>/sub/<name>/top          queryable: TopRequest (z-queries)
+    cosim/<run>/sub/<name>/restore      queryable: RestoreRequest (resume after a restart)
     cosim/<run>/sub/<name>/alive        liveliness token while the service runs
     cosim/<run>/sub/<name>/out          publication: the subsystem's step reply, once per step
     cosim/<run>/bcc/status              publication: run status (JSON), on every change and every 0.5 s
@@ -17,10 +18,12 @@ from __future__ import annotations
 
 import re
 
-__all__ = ["ROOT", "check_segment", "sub_key", "sub_alive", "sub_alive_all", "sub_out", "bcc_key", "ctl_stop",
+__all__ = ["ROOT", "PHASES", "check_segment", "sub_key", "sub_alive", "sub_alive_all", "sub_out", "bcc_key", "ctl_stop",
            "run_prefix", "name_from_alive"]
 
 ROOT = "cosim"
+#: The queryables of a subsystem service.
+PHASES = ("describe", "step", "top", "restore")
 _SEGMENT = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 
 
@@ -36,8 +39,8 @@ def run_prefix(run: str) -> str:
 
 
 def sub_key(run: str, name: str, phase: str) -> str:
-    """Queryable key of subsystem ``name`` for ``phase`` in {describe, step, top}."""
-    if phase not in ("describe", "step", "top"):
+    """Queryable key of subsystem ``name`` for ``phase`` in :data:`PHASES`."""
+    if phase not in PHASES:
         raise ValueError(f"unknown phase {phase!r}")
     return f"{run_prefix(run)}/sub/{check_segment(name, 'subsystem name')}/{phase}"
 

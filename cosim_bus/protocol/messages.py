@@ -40,6 +40,8 @@ __all__ = [
     "WindowFit",
     "TopRequest",
     "TopReply",
+    "RestoreRequest",
+    "RestoreReply",
     "ErrorReply",
     "Request",
     "Reply",
@@ -84,6 +86,7 @@ class Capabilities(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
     jacobian: bool = False
+    checkpoints: bool = False  # the service keeps checkpoints and answers RestoreRequest
 
 
 class DescribeRequest(_Message):
@@ -180,6 +183,22 @@ class TopReply(_Message):
     window: WindowFit | None = None
 
 
+class RestoreRequest(_Message):
+    """Go back to state ``state`` (steps completed) of this run from the service's own checkpoint."""
+
+    kind: Literal["restore"] = "restore"
+    state: Annotated[int, Field(ge=0)]
+
+
+class RestoreReply(_Message):
+    """The state is restored: y..y^(q-1) of every output there."""
+
+    kind: Literal["restored"] = "restored"
+    subsystem: Name
+    state: int
+    derivatives: Matrix
+
+
 class ErrorReply(_Message):
     """A request that could not be served. ``code`` is machine-readable, ``message`` says what to do."""
 
@@ -192,9 +211,10 @@ class ErrorReply(_Message):
     run_id: str = ""
 
 
-Request = Annotated[DescribeRequest | StepRequest | TopRequest, Field(discriminator="kind")]
-Reply = Annotated[DescribeReply | StepReply | TopReply | ErrorReply, Field(discriminator="kind")]
+Request = Annotated[DescribeRequest | StepRequest | TopRequest | RestoreRequest, Field(discriminator="kind")]
+Reply = Annotated[DescribeReply | StepReply | TopReply | RestoreReply | ErrorReply, Field(discriminator="kind")]
 Message = Annotated[
-    DescribeRequest | StepRequest | TopRequest | DescribeReply | StepReply | TopReply | ErrorReply,
+    DescribeRequest | StepRequest | TopRequest | RestoreRequest | DescribeReply | StepReply | TopReply
+    | RestoreReply | ErrorReply,
     Field(discriminator="kind"),
 ]

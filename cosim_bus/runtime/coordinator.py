@@ -39,6 +39,7 @@ from ..protocol import (
     DescribeReply,
     DescribeRequest,
     ErrorReply,
+    RestoreRequest,
     StepReply,
     StepRequest,
     TopReply,
@@ -82,12 +83,15 @@ class FaultPolicy:
         First pause between attempts, in seconds; it doubles with every attempt.
     grace
         Seconds to wait, when a subsystem's token vanished, for the session to notice a lost router.
+    resume
+        Seconds to wait for a lost subsystem that keeps checkpoints to come back (0: fail at once).
     """
 
     reconnect: float = 10.0
     retries: int = 4
     backoff: float = 0.05
     grace: float = 0.5  # before a vanished token counts as a dead subsystem, time to notice a lost router
+    resume: float = 30.0  # seconds to wait for a lost subsystem that keeps checkpoints (0: do not resume)
 
 
 def new_run_id() -> str:
@@ -123,6 +127,8 @@ class Coordinator:
         self.descriptions: dict[str, DescribeReply] = {}
         self.round_trips = 0
         self.interruptions: list[dict[str, Any]] = []
+        #: Called with a subsystem's name to start it again (set by whoever started it), or None.
+        self.restart: Callable[[str], None] | None = None
 
     # -- messaging -----------------------------------------------------------------------------------
     def _exchange(self, phase: Phase, requests: Mapping[str, Any], step: int | None) -> dict[str, Any]:
@@ -185,6 +191,9 @@ class Coordinator:
                 time.sleep(policy.grace)
                 if not self._connected():
                     continue
+                if all(self._resume(n, pending[n], phase, step) for n in gone):
+                    attempt = 0
+                    continue
                 raise SubsystemUnavailable(
                     f"subsystem {gone[0]} is gone: no reply to the {phase} request (after {waited:.2f} s) and its "
                     "liveliness token was lost (process killed, crashed, hung past its lease, or disconnected)",
@@ -211,9 +220,49 @@ class Coordinator:
             return None
         return msg
 
+    def _resume(self, name: str, request: Any, phase: str, step: int | None) -> bool:
+        """Bring back a lost subsystem that keeps checkpoints: wait for it (restart it if we started it),
+        describe it again and restore the state the pending request expects. False if it cannot be."""
+        desc = self.descriptions.get(name)
+        if desc is None or not desc.capabilities.checkpoints or self.faults.resume <= 0:
+            return False
+        state = request.step if isinstance(request, StepRequest) else getattr(request, "state", None)
+        if state is None:
+            return False
+        t0 = time.monotonic()
+        self.report(f"  subsystem {name} was lost at step {step}; it keeps checkpoints, so waiting up to "
+                    f"{self.faults.resume:g} s for it to come back")
+        if self.restart is not None:
+            self.restart(name)
+        spec = self.config.subsystem(name)
+        while time.monotonic() - t0 < self.faults.resume:
+            if not self._alive(name):
+                time.sleep(0.05)
+                continue
+            try:
+                again = decode(self.transport.exchange("describe", {name: encode(DescribeRequest(
+                    run_id=self.run_id, subsystem=name, parameters=spec.parameters))})[name])
+                if not isinstance(again, DescribeReply) or again.inputs != desc.inputs or \
+                        again.outputs != desc.outputs:
+                    raise SubsystemError(f"subsystem {name} came back with other ports; cannot resume the run",
+                                         subsystem=name, step=step, code="changed")
+                back = decode(self.transport.exchange("restore", {name: encode(RestoreRequest(
+                    run_id=self.run_id, state=state))})[name])
+            except SubsystemUnavailable:
+                time.sleep(0.1)  # routable a moment after its token appears
+                continue
+            if isinstance(back, ErrorReply):
+                raise SubsystemError(f"subsystem {name} came back but could not restore state {state}: "
+                                     f"{back.message}", subsystem=name, step=step, code=back.code)
+            self.round_trips += 2
+            self._note_interruption(step, phase, f"subsystem {name}", time.monotonic() - t0)
+            return True
+        return False
+
     def _note_interruption(self, step: int | None, phase: str, cause: str, seconds: float) -> None:
         self.interruptions.append({"step": step, "phase": phase, "cause": cause, "seconds": round(seconds, 3)})
-        self.report(f"  the router is back after {seconds:.2f} s; continuing at step {step}")
+        what = "the router is back" if cause == "router" else f"{cause} is back and restored"
+        self.report(f"  {what} after {seconds:.2f} s; continuing at step {step}")
 
     def _connected(self) -> bool:
         return bool(getattr(self.transport, "connected", lambda: True)())
@@ -312,9 +361,9 @@ class Coordinator:
             k = N
             message = f"completed {N} steps"
             if self.interruptions:
-                message += (f"; rode out {len(self.interruptions)} loss(es) of the router ("
-                            + ", ".join(f"at step {i['step']} for {i['seconds']:.2f} s" for i in self.interruptions)
-                            + ")")
+                message += (f"; rode out {len(self.interruptions)} interruption(s) ("
+                            + ", ".join(f"{'router' if i['cause'] == 'router' else i['cause']} lost at step "
+                                        f"{i['step']} for {i['seconds']:.2f} s" for i in self.interruptions) + ")")
         except NonFiniteOutputError as exc:
             status, failed_step, culprit = "diverged", k, exc.subsystem
             message = f"diverged at step {k} (t = {k * cfg.dt:.6g} s): {exc}"

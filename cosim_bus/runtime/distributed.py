@@ -51,10 +51,14 @@ SERVICE_LEASE_MS = 2000
 
 
 def serve(target: str, name: str, run_id: str, bus: BusOptions, *, publish: bool = True,
-          report: Report = print) -> int:
-    """Serve the class named by ``target`` as subsystem ``name`` until stopped (stop message or signal)."""
+          report: Report = print, state_dir: Path | None = None) -> int:
+    """Serve the class named by ``target`` as subsystem ``name`` until stopped (stop message or signal).
+
+    With ``state_dir``, a class that can save and restore its state is checkpointed there after every
+    step, so that a restarted service can resume the run.
+    """
     cls = load_class(target, Path.cwd(), field="TARGET")
-    service = SubsystemService(cls, name)
+    service = SubsystemService(cls, name, state_dir=state_dir)
     if not bus.config_file:
         bus = replace(bus, extra=(("transport/link/tx/lease", SERVICE_LEASE_MS), *bus.extra))
     session = open_session(bus, report)
@@ -76,7 +80,8 @@ def coordinate(system: SystemFile, bus: BusOptions, run_id: str, out_dir: Path, 
                progress: Progress | None = None, report: Report = _quiet,
                stop_services: bool = False, session: Any = None,
                abort: Callable[[], str | None] | None = None,
-               on_ready: Callable[[Coordinator], None] | None = None) -> tuple[Coordinator, RunSummary]:
+               on_ready: Callable[[Coordinator], None] | None = None,
+               restart: Callable[[str], None] | None = None) -> tuple[Coordinator, RunSummary]:
     """Run the coordinator (BCC) against services already on the bus.
 
     Waits up to ``wait`` seconds for every subsystem's liveliness token, handshakes, runs, and (with
@@ -108,6 +113,7 @@ def coordinate(system: SystemFile, bus: BusOptions, run_id: str, out_dir: Path, 
         transport = ZenohTransport(session, run_id, names, timeout, is_router=bus.mode == "router")
         co = Coordinator(system.config, transport, run_id=run_id, transport_name="zenoh", faults=faults,
                          report=report)
+        co.restart = restart
         for attempt in range(5):  # a token can arrive just before its queryables are routable
             try:
                 co.handshake()
@@ -168,16 +174,32 @@ def run_embedded(system: SystemFile, out_dir: Path, *, wait: float = 30.0, timeo
     bus = BusOptions(mode="router", listen=(locator,))
     session = open_session(bus)
     children: list[tuple[str, subprocess.Popen[bytes], Path]] = []
+    commands: dict[str, list[str]] = {}
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+
+    def start(name: str) -> None:
+        log_path = logs / f"{name}.log"
+        with open(log_path, "ab") as log:
+            proc = subprocess.Popen(commands[name], stdin=subprocess.DEVNULL, stdout=log,
+                                    stderr=subprocess.STDOUT, env=env, cwd=system.base_dir)
+        children.append((name, proc, log_path))
+
+    def restart(name: str) -> None:
+        for n, proc, _ in children:
+            if n == name and proc.poll() is None:
+                proc.kill()  # hung rather than gone: make room for the new one
+                proc.wait()
+        start(name)
+        report(f"  restarted {name} (pid {children[-1][1].pid})")
+
     try:
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
         for s in system.config.subsystems:
-            log_path = logs / f"{s.name}.log"
-            cmd = [sys.executable, "-m", "cosim_bus.cli", "serve", _absolute_target(s.source, system.base_dir),
-                   "--name", s.name, "--run", run_id, "--connect", locator, "--mode", child_mode]
-            with open(log_path, "wb") as log:
-                proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
-                                        env=env, cwd=system.base_dir)
-            children.append((s.name, proc, log_path))
+            commands[s.name] = [
+                sys.executable, "-m", "cosim_bus.cli", "serve", _absolute_target(s.source, system.base_dir),
+                "--name", s.name, "--run", run_id, "--connect", locator, "--mode", child_mode,
+                "--state-dir", str((out_dir / "state").resolve())]
+            (logs / f"{s.name}.log").write_bytes(b"")
+            start(s.name)
         report(f"  router on {locator}; started " +
                ", ".join(f"{n} (pid {p.pid})" for n, p, _ in children))
 
@@ -192,7 +214,7 @@ def run_embedded(system: SystemFile, out_dir: Path, *, wait: float = 30.0, timeo
         return coordinate(system, bus, run_id, out_dir, wait=wait, timeout=timeout, faults=faults,
                           progress=progress,
                           report=report, stop_services=True, session=session, abort=abort,
-                          on_ready=on_ready)
+                          on_ready=on_ready, restart=restart)
     finally:
         _reap(children)
         session.close()

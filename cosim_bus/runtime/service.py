@@ -9,8 +9,12 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
 from typing import Any
+
+import msgpack
 
 import numpy as np
 
@@ -24,6 +28,8 @@ from ..protocol import (
     ErrorReply,
     OutputInfo,
     PortInfo,
+    RestoreReply,
+    RestoreRequest,
     StepReply,
     StepRequest,
     TopReply,
@@ -63,9 +69,13 @@ class SubsystemService:
         The subsystem's name in the system (``--name``).
     """
 
-    def __init__(self, factory: type[Subsystem], name: str) -> None:
+    def __init__(self, factory: type[Subsystem], name: str, state_dir: Path | None = None) -> None:
         self.factory = factory
         self.name = name
+        # checkpoints after every step, on this machine only, when the class can save and restore its state
+        self.state_dir = state_dir if state_dir is not None and factory.offers_checkpoints() else None
+        if self.state_dir is not None:
+            self.state_dir.mkdir(parents=True, exist_ok=True)
         self._sub: Subsystem | None = None
         self._run_id = ""
         self._inputs: list[str] = []
@@ -98,6 +108,8 @@ class SubsystemService:
                 return self._step(msg)
             if isinstance(msg, TopRequest):
                 return self._top(msg)
+            if isinstance(msg, RestoreRequest):
+                return self._restore(msg)
             raise _Refused("wrong_kind", f"a service answers requests, not {msg.kind!r} messages")
         except ProtocolError as exc:
             return self._error(run_id, step, exc.code, str(exc))
@@ -126,6 +138,8 @@ class SubsystemService:
         if not isinstance(desc, Description):
             raise _Refused("bad_description", f"{self.factory.__name__}.describe() must return a Description")
         self._sub, self._run_id, self._state, self._last_step = sub, req.run_id, 0, None
+        if self.state_dir is not None and not self._checkpoint_path(req.run_id, 0).exists():
+            self._checkpoint(sub, None)
         self._inputs = [p.name for p in desc.inputs]
         self._outputs = [p.name for p in desc.outputs]
         self._orders = [p.order for p in desc.outputs]
@@ -134,7 +148,8 @@ class SubsystemService:
             subsystem=self.name,
             inputs=[PortInfo(name=p.name, unit=p.unit) for p in desc.inputs],
             outputs=[OutputInfo(name=p.name, order=p.order, unit=p.unit) for p in desc.outputs],
-            capabilities=Capabilities(jacobian=self.factory.offers_jacobian()),
+            capabilities=Capabilities(jacobian=self.factory.offers_jacobian(),
+                                      checkpoints=self.state_dir is not None),
             initial=self._derivatives(),
             software=f"cosim-bus {__version__}; {self.factory.__module__}.{self.factory.__qualname__}",
         )
@@ -175,7 +190,40 @@ class SubsystemService:
             reply = self._error(req.run_id, req.step, "subsystem_exception",
                                 f"{self.factory.__name__} raised {type(exc).__name__}: {exc}")
         self._last_step = (req.run_id, req.step, reply)
+        if self.state_dir is not None:
+            self._checkpoint(sub, reply)
         return reply
+
+    # -- checkpoints ---------------------------------------------------------------------------------
+    def _checkpoint_path(self, run_id: str, state: int) -> Path:
+        assert self.state_dir is not None
+        return self.state_dir / f"{self.name}.{run_id}.{state}.ckpt"
+
+    def _checkpoint(self, sub: Subsystem, reply: bytes | None) -> None:
+        """Keep the state after the last step (and the reply to it) on disk; drop all but the last three."""
+        path = self._checkpoint_path(self._run_id, self._state)
+        tmp = path.with_suffix(".tmp")
+        tmp.write_bytes(msgpack.packb({"run": self._run_id, "state": self._state, "data": sub.save_state(),
+                                       "reply": reply}, use_bin_type=True))
+        os.replace(tmp, path)
+        old = self._checkpoint_path(self._run_id, self._state - 3)
+        old.unlink(missing_ok=True)
+
+    def _restore(self, req: RestoreRequest) -> bytes:
+        sub = self._check_run(req.run_id)
+        if self.state_dir is None:
+            raise _Refused("no_checkpoints", f"{self.name} keeps no checkpoints: its class cannot save and restore "
+                                             "its state, or the service was started without --state-dir")
+        path = self._checkpoint_path(req.run_id, req.state)
+        if not path.is_file():
+            raise _Refused("no_checkpoint", f"{self.name} has no checkpoint of state {req.state} of run "
+                                            f"{req.run_id!r} in {self.state_dir}")
+        saved = msgpack.unpackb(path.read_bytes(), raw=False)
+        sub.restore_state(saved["data"])
+        self._state = req.state
+        self._last_step = (req.run_id, req.state - 1, saved["reply"]) if saved.get("reply") else None
+        return encode(RestoreReply(run_id=req.run_id, subsystem=self.name, state=self._state,
+                                   derivatives=self._derivatives()))
 
     # -- top (z-query) -------------------------------------------------------------------------------
     def _top(self, req: TopRequest) -> bytes:

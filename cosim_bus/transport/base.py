@@ -12,7 +12,7 @@ from typing import Literal, Protocol
 __all__ = ["Phase", "Transport"]
 
 #: Which queryable a request goes to.
-Phase = Literal["describe", "step", "top"]
+Phase = Literal["describe", "step", "top", "restore"]
 
 
 class Transport(Protocol):

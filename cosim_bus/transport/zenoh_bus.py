@@ -127,7 +127,7 @@ class ServiceHost:
 
     def __enter__(self) -> ServiceHost:
         run, name = self.run_id, self.service.name
-        for phase in ("describe", "step", "top"):
+        for phase in keys.PHASES:
             self._entities.append(self.session.declare_queryable(keys.sub_key(run, name, phase),
                                                                  self._handler(phase)))
         if self.publish:
@@ -199,13 +199,13 @@ class ZenohTransport:
         self.is_router = is_router
         self._queriers: dict[tuple[str, str], Any] = {}
         for name in self.names:
-            for phase in ("describe", "step", "top"):
+            for phase in keys.PHASES:
                 self._queriers[(name, phase)] = session.declare_querier(
                     keys.sub_key(run_id, name, phase),
                     target=zenoh.QueryTarget.ALL,
                     consolidation=zenoh.ConsolidationMode.NONE,
                     # creating a model may take a while; a step or a z-query must not
-                    timeout=max(timeout, describe_timeout) if phase == "describe" else timeout,
+                    timeout=max(timeout, describe_timeout) if phase in ("describe", "restore") else timeout,
                 )
         # who is alive, from the liveliness tokens, for telling a dead subsystem from a lost router
         self._alive: set[str] = set()

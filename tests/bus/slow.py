@@ -23,3 +23,15 @@ class SlowA(SubsystemA):
     def step(self, t: float, dt: float, u: Mapping[str, float]) -> None:
         time.sleep(self.delay)
         super().step(t, dt, u)
+
+
+class CheckpointedSlowA(SlowA):
+    """SlowA that can save and restore its state, so that a restarted service can resume a run."""
+
+    def save_state(self) -> bytes:
+        return self._x.tobytes()
+
+    def restore_state(self, data: bytes) -> None:
+        import numpy as np
+
+        self._x = np.frombuffer(data, dtype=float).copy()

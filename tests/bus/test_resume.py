@@ -1,0 +1,74 @@
+"""A subsystem that can save and restore its state survives a restart: the run resumes from the last
+completed step, and the results are those of an uninterrupted run."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+
+import numpy as np
+
+from cosim_bus.runtime.results import read_results
+
+from .conftest import COSIM, ROOT, Processes, cosim
+from .test_faults import B, SYSTEM, wait_rows
+
+CKPT_A = "tests/bus/slow.py:CheckpointedSlowA"
+SETTINGS = ["--set", "run.t_end=30", "--set", "subsystem.A.parameters.delay=0.01", "--set", "coordinator.zquery=exact"]
+
+
+def reference(tmp_path):
+    mem = cosim("run", SYSTEM, "--transport", "memory", "--out", str(tmp_path / "mem"), "--no-plots",
+                "--set", "run.t_end=30", "--set", "coordinator.zquery=exact")
+    assert mem.returncode == 0
+    return np.array(read_results(tmp_path / "mem" / "results.csv")[1])
+
+
+def test_restarted_service_resumes_the_run(procs: Processes, router, tmp_path):
+    serve_a = ["serve", CKPT_A, "--name", "A", "--run", "r5", "--mode", "client", "--connect", router,
+               "--state-dir", str(tmp_path / "state")]
+    a = procs.start(serve_a, "A")
+    procs.start(["serve", B, "--name", "B", "--run", "r5", "--mode", "client", "--connect", router], "B")
+    out = tmp_path / "out"
+    co = procs.start(["coordinate", SYSTEM, "--run", "r5", "--mode", "client", "--connect", router, "--out", str(out),
+                      "--no-plots", "--stop-services", *SETTINGS], "coordinator")
+    wait_rows(out / "results.csv", 60, co)
+    os.kill(a.pid, signal.SIGKILL)
+    a.wait()
+    procs.start(serve_a, "A-again")  # the supplier restarts its service, same command
+    assert co.wait(60) == 0, procs.log("coordinator")
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "completed" and summary["steps"] == 300
+    assert [i["cause"] for i in summary["interruptions"]] == ["subsystem A"]
+    assert "subsystem A was lost at step" in procs.log("coordinator")
+    np.testing.assert_allclose(np.array(read_results(out / "results.csv")[1]), reference(tmp_path), rtol=0,
+                               atol=1e-12, equal_nan=True)
+    assert list((tmp_path / "state").glob("A.r5.*.ckpt"))  # the checkpoints stayed with the supplier
+
+
+def test_cosim_run_restarts_its_own_child_and_resumes(tmp_path):
+    out = tmp_path / "out"
+    proc = subprocess.Popen(COSIM + ["run", SYSTEM, "--out", str(out), "--no-plots", *SETTINGS,
+                                     "--set", f"subsystem.A.source={ROOT / CKPT_A.split(':')[0]}:CheckpointedSlowA"],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        assert proc.stdout is not None
+        line = ""
+        while "started A (pid" not in line:
+            line = proc.stdout.readline()
+            assert line, "cosim run ended before starting its services"
+        pid = int(line.split("started A (pid ")[1].split(")")[0])
+        wait_rows(out / "results.csv", 60, proc)
+        os.kill(pid, signal.SIGKILL)  # a child this test's command started: end it by its PID
+        rest, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, rest
+    assert "restarted A (pid" in rest and "is back and restored" in rest
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "completed" and [i["cause"] for i in summary["interruptions"]] == ["subsystem A"]
+    np.testing.assert_allclose(np.array(read_results(out / "results.csv")[1]), reference(tmp_path), rtol=0,
+                               atol=1e-12, equal_nan=True)
