@@ -7,6 +7,7 @@ file or the arguments are wrong (nothing ran).
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from collections.abc import Sequence
@@ -22,7 +23,7 @@ __all__ = ["main"]
 
 
 def _fmt(v: float | None) -> str:
-    return "n/a" if v is None or v != v else f"{v:.3g}"
+    return "n/a" if v is None or not math.isfinite(v) else f"{v:.3g}"
 
 
 class _ProgressLine:
@@ -142,7 +143,7 @@ def cmd_coordinate(args: argparse.Namespace) -> int:
     say = (lambda line: None) if args.quiet else print
     say(f"cosim coordinate {args.system}  (run {args.run!r})")
     try:
-        co, summary = coordinate(system, _bus(args), args.run, out, wait=args.wait, timeout=args.timeout,
+        _, summary = coordinate(system, _bus(args), args.run, out, wait=args.wait, timeout=args.timeout,
                                  faults=FaultPolicy(reconnect=args.reconnect, resume=args.resume_wait),
                                  progress=_ProgressLine(sys.stderr.isatty() and not args.quiet), report=say,
                                  stop_services=args.stop_services,

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from itertools import pairwise
 from dataclasses import dataclass
 
 import numpy as np
@@ -178,7 +179,7 @@ def growing(history: list[StepRecord], window: int, growth: float, floor: float)
     if len(history) <= window:
         return False
     recent = [h.s for h in history[-window - 1:]]
-    rising = all(b > a for a, b in zip(recent, recent[1:]))
+    rising = all(b > a for a, b in pairwise(recent))
     return rising and recent[-1] > floor and recent[-1] >= growth * max(recent[0], np.finfo(float).tiny)
 
 

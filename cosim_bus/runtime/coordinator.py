@@ -332,7 +332,7 @@ class Coordinator:
         out_dir.mkdir(parents=True, exist_ok=True)
         writer = ResultsWriter(out_dir / "results.csv", plan.columns())
         stats = _Stats(self.config.run.t_end / 2.0)
-        cfg, co = self.config.run, self.config.coordinator
+        cfg = self.config.run
         N = cfg.steps
         status, message, failed_step, culprit = "completed", "", None, None
         k = 0
@@ -762,12 +762,12 @@ class _Loop:
                             "fed, so no z can satisfy the constraint" if who else ""),
                 step=k, subsystem=who or None) from exc
         except DivergenceError as exc:
-            if exc.subsystem is None:
-                who, share = self._largest_share_of_s()
-                exc = DivergenceError(f"{exc}; the largest share of s comes from subsystem {who} ({share:.3g})",
-                                      step=k, subsystem=who)
-            exc.step = k
-            raise exc
+            if exc.subsystem is not None:
+                exc.step = k
+                raise
+            who, share = self._largest_share_of_s()
+            raise DivergenceError(f"{exc}; the largest share of s comes from subsystem {who} ({share:.3g})",
+                                  step=k, subsystem=who) from exc
         except NumericalError as exc:
             exc.step = k
             raise

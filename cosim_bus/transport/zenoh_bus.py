@@ -14,6 +14,7 @@
 from __future__ import annotations
 
 import json
+import math
 import threading
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -370,7 +371,7 @@ class RunMonitor:
 
     def flush(self) -> None:
         if self._pending:
-            rows = [[v if v == v and abs(v) != float("inf") else None for v in r] for r in self._pending]
+            rows = [[v if math.isfinite(v) else None for v in r] for r in self._pending]
             self._rows.put(json.dumps({"columns": self.columns, "rows": rows}))
             self._pending = []
 
