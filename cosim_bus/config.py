@@ -115,6 +115,9 @@ class SubsystemSpec(_Table):
     source: str = Field(description="'path/to/file.py:Class' (relative to this file) or 'module:Class'")
     parameters: dict[str, Any] = Field(default_factory=dict)
     inputs: dict[str, str | InputLink] = Field(default_factory=dict)
+    orders: dict[str, Annotated[int, Field(ge=0)]] = Field(
+        default_factory=dict, description="relative orders the integrator expects, {output = q}: checked "
+        "against the subsystem's own description before step 0")
 
     def links(self) -> dict[str, InputLink]:
         return {k: (InputLink(**{"from": v}) if isinstance(v, str) else v) for k, v in self.inputs.items()}
@@ -420,7 +423,11 @@ def _check_junctions(config: SystemConfig) -> list[str]:
     problems: list[str] = []
     subs = {s.name: s for s in config.subsystems}
     owner: dict[str, str] = {}  # SUBSYSTEM.PORT -> the junction whose bond names it
+    seen: set[str] = set()
     for j in config.junctions:
+        if j.name in seen:
+            continue  # a repeated name is reported as such; its ports would only repeat the news
+        seen.add(j.name)
         for b in j.bonds:
             where = f"junction.{j.name}.bond.{b.subsystem}"
             if b.subsystem not in subs:

@@ -109,6 +109,15 @@ def compile_plan(config: SystemConfig, descriptions: Mapping[str, DescribeReply]
             if port not in ins:
                 problems.append(f"subsystem.{s.name}.inputs.{port}: {s.name} has no input {port!r} "
                                 f"(inputs: {', '.join(ins) or 'none'})")
+        described = {o.name: o.order for o in desc.outputs}
+        for out, q in s.orders.items():
+            if out not in described:
+                problems.append(f"subsystem.{s.name}.orders.{out}: {s.name} has no output {out!r} "
+                                f"(outputs: {', '.join(described) or 'none'})")
+            elif described[out] != q:
+                problems.append(f"subsystem.{s.name}.orders.{out}: the system file expects relative order {q}, "
+                                f"but {s.name} describes {described[out]} (a changed model?); update the file "
+                                "or ask its supplier")
         for a, port in enumerate(ins):
             link = links.get(port)
             if link is None:

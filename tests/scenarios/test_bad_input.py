@@ -415,3 +415,17 @@ def test_nan_message_names_the_output_and_gives_no_tuning_advice(tmp_path):
     assert "Eq. 50" not in summary.message  # a supplier's NaN is not a tuning problem
     summary = run_memory(faulty("Exploding", {"growth": 10.0}, s_limit=1e4), tmp_path / "x")
     assert "Eq. 50" in summary.message and "largest share comes from subsystem Bad" in summary.message
+
+
+def test_expected_orders_are_checked_before_step_0(tmp_path):
+    from cosim_bus.runtime.local import memory_coordinator
+
+    from ..conftest import paper_system
+
+    ok = paper_system("fig6a", "subsystem.A.orders.y=2")
+    assert memory_coordinator(ok).handshake().index.tolist() == [3]
+    with pytest.raises(ConfigError) as err:
+        memory_coordinator(paper_system("fig6a", "subsystem.B.orders.y=1", "subsystem.B.orders.w=0")).handshake()
+    text = str(err.value)
+    assert "subsystem.B.orders.y: the system file expects relative order 1, but B describes 2" in text
+    assert "subsystem.B.orders.w: B has no output 'w' (outputs: y)" in text
