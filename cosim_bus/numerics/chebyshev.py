@@ -97,11 +97,18 @@ def evaluate(coeffs: FloatArray, theta: FloatArray) -> tuple[FloatArray, FloatAr
     return value, grad
 
 
+def _tail_start(d: int) -> int:
+    """First degree of the tail: the last quarter of the degrees, and at least two (both parities)."""
+    return d + 1 - max(2, (d + 3) // 4)
+
+
 def tail_error(coeffs: FloatArray) -> FloatArray:
-    """Error estimate per output: twice the largest coefficient in the top half of degrees of any axis.
+    """Error estimate per output: twice the largest coefficient in the last quarter of degrees (at least
+    the last two) of any axis.
 
     For an analytic function the coefficients decay geometrically, so the truncation error is of the
-    order of the last coefficients; a function that is exactly a low-degree polynomial gives ~0.
+    order of the last coefficients; a function that is exactly a low-degree polynomial gives ~0. Two
+    coefficients at least, so that an even or odd function cannot hide its tail in the other parity.
     """
     n_out, p = coeffs.shape[0], coeffs.ndim - 1
     est = np.zeros(n_out)
@@ -109,7 +116,7 @@ def tail_error(coeffs: FloatArray) -> FloatArray:
         d = coeffs.shape[axis] - 1
         if d < 2:
             continue
-        tail = np.take(coeffs, np.arange(d // 2 + 1, d + 1), axis=axis)
+        tail = np.take(coeffs, np.arange(_tail_start(d), d + 1), axis=axis)
         est = np.maximum(est, 2.0 * np.max(np.abs(tail.reshape(n_out, -1)), axis=1))
     return est
 
@@ -179,7 +186,7 @@ def _fit_1d(f: Callable[[FloatArray], FloatArray], n_out: int, tol: float, max_s
     samples = d + 1
     while True:
         c = vals.T @ _dct_matrix(d).T  # (n_out, d + 1)
-        err = 2.0 * np.max(np.abs(c[:, d // 2 + 1:]), axis=1) if d >= 2 else np.zeros(n_out)
+        err = 2.0 * np.max(np.abs(c[:, _tail_start(d):]), axis=1) if d >= 2 else np.zeros(n_out)
         scale = np.maximum(1.0, np.max(np.abs(vals), axis=0))
         finite = bool(np.isfinite(c).all())
         ok = finite and bool((err <= tol * scale).all())

@@ -77,4 +77,9 @@ def test_tensor_window_in_two_dimensions():
 
 def test_tail_error_tracks_the_truncation():
     c = np.array([[1.0, 0.5, 0.25, 1e-3, 1e-6]])
-    assert ch.tail_error(c)[0] == pytest.approx(2e-3)  # top half: degrees 3 and 4
+    assert ch.tail_error(c)[0] == pytest.approx(2e-3)  # degree 4: the last two, 3 and 4
+    c = np.array([[1.0] + [0.1] * 9 + [1e-9, 0.0, 1e-12]])  # degree 12: the last three, 10 to 12
+    assert ch.tail_error(c)[0] == pytest.approx(2e-9)
+    odd = np.zeros((1, 9))
+    odd[0, 7] = 1e-3  # an odd function whose even top coefficient is 0 still shows its tail
+    assert ch.tail_error(odd)[0] == pytest.approx(2e-3)
