@@ -16,8 +16,10 @@ from typing import Any
 
 from . import __version__
 from .config import load_system
-from .errors import ConfigError, CosimError
+from .errors import ConfigError, CosimError, TransportError
 from .runtime.coordinator import FaultPolicy
+from .runtime.service import QueryBudget
+from .security import TlsFiles, check_endpoints, open_failure_hint
 
 __all__ = ["main"]
 
@@ -31,15 +33,18 @@ class _ProgressLine:
 
     def __init__(self, enabled: bool) -> None:
         self.enabled = enabled
-        self.t0 = time.perf_counter()
+        self.start: tuple[int, float] | None = None  # the first step seen, and when: start-up is not counted
         self.last = 0.0
 
     def __call__(self, done: int, total: int) -> None:
         now = time.perf_counter()
+        if self.start is None:
+            self.start = (done, now)
         if not self.enabled or (now - self.last < 0.1 and done < total):
             return
         self.last = now
-        rate = done / max(now - self.t0, 1e-9)
+        first, t0 = self.start
+        rate = (done - first) / (now - t0) if now > t0 else 0.0
         width = 30
         fill = int(width * done / max(total, 1))
         sys.stderr.write(f"\r  [{'#' * fill}{'.' * (width - fill)}] {done}/{total} steps  {rate:,.0f} steps/s")
@@ -53,7 +58,53 @@ def _bus(args: argparse.Namespace, mode: str | None = None) -> Any:
 
     return BusOptions(mode=args.mode or mode, connect=tuple(args.connect), listen=tuple(args.listen),
                       config_file=args.config, multicast=args.multicast_scouting,
-                      retry=getattr(args, "router_wait", 0.0))
+                      extra=_tls(args).pairs(), retry=getattr(args, "router_wait", 0.0))
+
+
+def _tls(args: argparse.Namespace) -> TlsFiles:
+    return TlsFiles(getattr(args, "tls_ca", None), getattr(args, "tls_cert", None), getattr(args, "tls_key", None))
+
+
+def _arg_problems(args: argparse.Namespace) -> list[str]:
+    """Every problem with the command line at once: ids, endpoints, TLS files, numbers, budgets."""
+    from .protocol import keys
+
+    problems: list[str] = []
+    for flag, attr, what in (("--run", "run", "run id"), ("--name", "name", "subsystem name")):
+        value = getattr(args, attr, None)
+        if isinstance(value, str):
+            try:
+                keys.check_segment(value, what)
+            except ValueError as exc:
+                problems.append(f"{flag if args.command != 'watch' else 'RUN'}: {exc}")
+    for run in getattr(args, "acl_runs", None) or ():
+        try:
+            keys.check_segment(run, "run id")
+        except ValueError as exc:
+            problems.append(f"--run: {exc}")
+    if hasattr(args, "connect"):
+        tls = _tls(args)
+        problems += tls.problems()
+        problems += check_endpoints(args.connect, "--connect", tls, listening=False)
+        problems += check_endpoints(args.listen, "--listen", tls, listening=True)
+        if args.config and not Path(args.config).is_file():
+            problems.append(f"--config: file {args.config} does not exist")
+    for flag, attr, least in (("--wait", "wait", 0.0), ("--router-wait", "router_wait", 0.0),
+                              ("--reconnect", "reconnect", 0.0), ("--resume-wait", "resume_wait", 0.0)):
+        value = getattr(args, attr, None)
+        if value is not None and not (math.isfinite(value) and value >= least):
+            problems.append(f"{flag} {value:g}: must be a number of seconds >= 0")
+    for flag, attr in (("--timeout", "timeout"),):
+        value = getattr(args, attr, None)
+        if value is not None and args.command != "watch" and not (math.isfinite(value) and value > 0):
+            problems.append(f"{flag} {value:g}: must be a number of seconds > 0")
+    if args.command == "serve":
+        problems += _budget(args).problems()
+    return problems
+
+
+def _budget(args: argparse.Namespace) -> QueryBudget:
+    return QueryBudget(max_queries_per_step=args.max_queries_per_step, max_window=args.max_window)
 
 
 def _print_plan(co: Any, cfg: Any) -> None:
@@ -156,8 +207,41 @@ def cmd_coordinate(args: argparse.Namespace) -> int:
 def cmd_serve(args: argparse.Namespace) -> int:
     from .runtime.distributed import serve
 
+    budget = _budget(args)
+    if budget != QueryBudget():
+        return _serve_with_budget(args, budget)
     return serve(args.target, args.name, args.run, _bus(args), publish=not args.no_publish,
                  state_dir=Path(args.state_dir) if args.state_dir else None)
+
+
+def _serve_with_budget(args: argparse.Namespace, budget: QueryBudget) -> int:
+    """``cosim serve`` with a z-query budget: as ``runtime.distributed.serve``, the service bound to its run
+    and capped by ``budget`` (that function takes neither yet)."""
+    import signal
+    from dataclasses import replace
+
+    from .runtime.distributed import SERVICE_LEASE_MS
+    from .runtime.loader import load_class
+    from .runtime.service import SubsystemService
+    from .transport.zenoh_bus import ServiceHost, open_session
+
+    cls = load_class(args.target, Path.cwd(), field="TARGET")
+    service = SubsystemService(cls, args.name, Path(args.state_dir) if args.state_dir else None,
+                               run_id=args.run, budget=budget)
+    bus = _bus(args)
+    if not bus.config_file:
+        bus = replace(bus, extra=(("transport/link/tx/lease", SERVICE_LEASE_MS), *bus.extra))
+    session = open_session(bus, print)
+    with session, ServiceHost(session, service, args.run, publish=not args.no_publish) as host:
+        signal.signal(signal.SIGTERM, lambda *_: host.stop())
+        signal.signal(signal.SIGINT, lambda *_: host.stop())
+        print(f"cosim serve: {args.name} = {args.target} on run {args.run!r} ({bus.describe()}); "
+              f"budget: {budget.describe()}; waiting for requests", flush=True)
+        while not host.wait(0.5):
+            pass
+    print(f"cosim serve: {args.name} stopped after {service.served} requests "
+          f"({service.refused_over_budget} refused over budget)", flush=True)
+    return 0
 
 
 def cmd_router(args: argparse.Namespace) -> int:
@@ -167,7 +251,7 @@ def cmd_router(args: argparse.Namespace) -> int:
     from .transport.zenoh_bus import open_session
 
     if not args.listen and not args.config:
-        args.listen = ["tcp/127.0.0.1:7447"]
+        args.listen = [f"{'tls' if _tls(args).enabled else 'tcp'}/127.0.0.1:7447"]
     bus = _bus(args, mode="router")
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
@@ -192,6 +276,8 @@ def cmd_watch(args: argparse.Namespace) -> int:
     columns: list[str] = []
 
     def on_status(info: dict[str, Any]) -> None:
+        if not isinstance(info, dict):
+            return  # not a status message: dropped
         line = f"[{info.get('status')}] step {info.get('step')}/{info.get('steps_planned')}"
         if info.get("message"):
             line += f": {info['message']}"
@@ -200,12 +286,16 @@ def cmd_watch(args: argparse.Namespace) -> int:
             stop.set()
 
     def on_rows(batch: dict[str, Any]) -> None:
+        rows = batch.get("rows") if isinstance(batch, dict) else None
+        if not isinstance(rows, list) or not all(isinstance(r, list) and all(
+                v is None or isinstance(v, int | float) for v in r) for r in rows):
+            return  # not a batch of rows: dropped
         if not columns:
-            columns.extend(batch.get("columns", []))
+            columns.extend(str(c) for c in batch.get("columns", []) if isinstance(batch.get("columns"), list))
             if args.rows:
                 print("  ".join(columns), flush=True)
         if args.rows:
-            for r in batch.get("rows", []):
+            for r in rows:
                 print("  ".join("n/a" if v is None else f"{v:.6g}" for v in r), flush=True)
 
     with open_session(_bus(args)) as session:
@@ -242,6 +332,42 @@ def cmd_describe(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_acl(args: argparse.Namespace) -> int:
+    from .security import Identities, access_control, render_json5
+
+    system = load_system(args.system)
+    names = [s.name for s in system.config.subsystems]
+    suppliers, problems = {}, []
+    for item in args.supplier:
+        name, sep, ident = item.partition("=")
+        if not sep or not ident:
+            problems.append(f"--supplier {item!r}: expected NAME=ID, e.g. --supplier A=supplier-a.example")
+        elif name not in names:
+            problems.append(f"--supplier {item!r}: the system has no subsystem {name!r} (have: {', '.join(names)})")
+        else:
+            suppliers[name] = ident
+    ids = Identities(coordinator=args.coordinator, suppliers=suppliers, watchers=tuple(args.watcher), by=args.by)
+    if not problems:
+        try:
+            section = access_control(args.acl_runs, names, ids)
+        except ValueError as exc:
+            problems.append(str(exc))
+    if problems:
+        raise ConfigError(problems)
+    who = ", ".join(f"{n} = {ids.supplier(n)}" for n in names)
+    text = render_json5(section, f"cosim acl {args.system} --run {' --run '.join(args.acl_runs)}\n"
+                                 f"access control for the router (by {args.by}): coordinator = {args.coordinator}; "
+                                 f"{who}\nuse: cosim router --config THIS_FILE --listen tls/HOST:PORT "
+                                 "--tls-ca CA --tls-cert CERT --tls-key KEY")
+    if args.out:
+        Path(args.out).write_text(text, encoding="utf-8")
+        print(f"cosim acl: wrote {args.out} (runs {', '.join(args.acl_runs)}; coordinator = {args.coordinator}; "
+              f"{who})")
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
 def cmd_plot(args: argparse.Namespace) -> int:
     from .plotting import plot_run
 
@@ -271,6 +397,12 @@ def build_parser() -> argparse.ArgumentParser:
                        help="discover peers by multicast (off unless given)")
         g.add_argument("--router-wait", type=float, default=30.0, metavar="S",
                        help="in client mode, keep trying to reach the router for S seconds (default 30)")
+        g = p.add_argument_group("TLS (endpoints tls/HOST:PORT; see docs/security.md)")
+        g.add_argument("--tls-ca", metavar="PEM", help="the CA certificate to trust: a router's certificate "
+                       "must be signed by it, and with --tls-cert/--tls-key so must every client's (mutual TLS)")
+        g.add_argument("--tls-cert", metavar="PEM", help="this process's certificate (its common name is "
+                       "its identity for access control)")
+        g.add_argument("--tls-key", metavar="PEM", help="the private key of --tls-cert")
 
     def system_flags(p: argparse.ArgumentParser) -> None:
         p.add_argument("system", metavar="SYSTEM.toml")
@@ -309,6 +441,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-publish", action="store_true", help="do not publish outputs after each step")
     p.add_argument("--state-dir", metavar="DIR", help="keep checkpoints here (for a class that can save and "
                    "restore its state), so that the run can resume if this service is restarted")
+    g = p.add_argument_group("model-extraction budget (see docs/security.md)")
+    g.add_argument("--max-queries-per-step", type=int, metavar="N", help="answer at most N z-queries "
+                   "(trial inputs at which y^(q) is evaluated; a window counts its samples) per step")
+    g.add_argument("--max-window", type=float, metavar="W", help="answer windows of half-width at most W "
+                   "along each input (in the inputs' units)")
     bus_flags(p)
     p.set_defaults(func=cmd_serve)
 
@@ -335,6 +472,22 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("plot", help="redraw the PNG plots of a run directory")
     p.add_argument("run_dir", metavar="DIR")
     p.set_defaults(func=cmd_plot)
+
+    p = sub.add_parser("acl", help="write the router's access-control rules for a system: each supplier's "
+                       "keys reachable by the coordinator's identity only (Zenoh JSON5, for router --config)")
+    p.add_argument("system", metavar="SYSTEM.toml")
+    p.add_argument("--run", dest="acl_runs", action="append", required=True, metavar="RUN",
+                   help="run id the services serve (repeatable)")
+    p.add_argument("--coordinator", default="coordinator", metavar="ID",
+                   help="the coordinator's certificate common name or user name (default: coordinator)")
+    p.add_argument("--supplier", action="append", default=[], metavar="NAME=ID",
+                   help="the identity of subsystem NAME's service (default: NAME itself; repeatable)")
+    p.add_argument("--watcher", action="append", default=[], metavar="ID",
+                   help="an identity allowed to follow the run's status and rows with cosim watch (repeatable)")
+    p.add_argument("--by", choices=["cert", "username", "both"], default="cert",
+                   help="identities are mTLS certificate common names (default), user names, or both")
+    p.add_argument("--out", metavar="FILE", help="write the JSON5 here (default: standard output)")
+    p.set_defaults(func=cmd_acl)
     return parser
 
 
@@ -342,10 +495,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        problems = _arg_problems(args)
+        if problems:
+            if getattr(args, "system", None):  # the file's problems too, in the same error
+                try:
+                    load_system(args.system, getattr(args, "set", []))
+                except ConfigError as exc:
+                    problems += [f"{args.system}: {p}" for p in exc.problems]
+            raise ConfigError(problems)
         return int(args.func(args))
     except ConfigError as exc:
         print(f"cosim: configuration error: {exc}", file=sys.stderr)
         return 2
+    except TransportError as exc:
+        hint = ""
+        if hasattr(args, "connect") and str(exc).startswith("cannot open a Zenoh session"):
+            hint = " " + open_failure_hint(_tls(args), [*args.connect, *args.listen], args.mode)
+        print(f"cosim: {exc}{hint}", file=sys.stderr)
+        return 1
     except CosimError as exc:
         print(f"cosim: {exc}", file=sys.stderr)
         return 1

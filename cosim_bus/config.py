@@ -230,14 +230,15 @@ def load_system(path: str | Path, overrides: Sequence[str] = ()) -> SystemFile:
 
 def parse_system(raw: dict[str, Any], overrides: Sequence[str] = (), source: str | None = None) -> SystemConfig:
     """Validate an already-parsed system (a dict as from TOML) after applying ``overrides``."""
-    problems = apply_overrides(raw, overrides)
-    if problems:
-        raise ConfigError(problems, source=source)
+    problems = apply_overrides(raw, overrides)  # an override that cannot apply is left out, and listed
     try:
         config = SystemConfig.model_validate(raw)
     except ValidationError as exc:
-        raise ConfigError(_explain(exc, raw), source=source) from None
-    problems = cross_check(config)
+        # every problem at once: the cross-table checks run on what is valid of the file
+        problems += _explain(exc, raw)
+        problems += [p for p in _cross_check_salvaged(raw) if p not in problems]
+        raise ConfigError(problems, source=source) from None
+    problems += cross_check(config)
     if problems:
         raise ConfigError(problems, source=source)
     return config
@@ -461,3 +462,115 @@ def _check_junctions(config: SystemConfig) -> list[str]:
                     problems.append(f"subsystem.{b.subsystem}.inputs.{p}: the input is also a bond port of "
                                     f"junction {j.name}, which feeds it; remove one of the two")
     return problems
+
+
+# -- every problem at once ----------------------------------------------------------------------------
+_DROP = object()
+#: Stand-in for a [run] table with errors, so that the other tables can still be cross-checked.
+_RUN_STANDIN = {"dt": 1.0, "t_end": 1.0}
+#: How cross-check problems name a missing entry of an array table (one taken out while salvaging).
+_MISSING = {"subsystem": "no subsystem named", "boundary": "no boundary variable named"}
+
+
+def _cross_check_salvaged(raw: dict[str, Any]) -> list[str]:
+    """:func:`cross_check` on the valid part of a file that failed validation.
+
+    The values with errors are taken out (a whole entry of an array table when its name or a required
+    key is wrong; the [run] table is replaced by a stand-in) and the cross-table problems that involve
+    what was taken out are not reported: they would repeat, or follow from, the errors already listed.
+    """
+    import copy
+
+    data = copy.deepcopy(raw)
+    touched: list[str] = []  # field paths as problems name them: "run", "subsystem.A.inputs.u"
+    lost: set[str] = set()  # array tables that lost an entry
+    config: SystemConfig | None = None
+    for _ in range(8):  # each round takes out what has errors; a few rounds settle any file
+        try:
+            config = SystemConfig.model_validate(data)
+            break
+        except ValidationError as exc:
+            if not _take_out(data, exc, touched, lost):
+                return []
+    if config is None:
+        return []
+    out = []
+    for line in cross_check(config):
+        where = line.split(":", 1)[0]
+        if any(where == t or where.startswith(t + ".") for t in touched):
+            continue
+        if lost & {"boundary", "constraint", "junction"} and line.startswith(("there are ", "no [[boundary]]")):
+            continue
+        if any(_MISSING[t] in line for t in lost if t in _MISSING):
+            continue
+        out.append(line)
+    return out
+
+
+def _data_path(data: dict[str, Any], loc: Sequence[Any]) -> list[Any]:
+    """The part of a pydantic error location that exists in ``data`` (union members skipped)."""
+    path: list[Any] = []
+    node: Any = data
+    for part in loc:
+        if (isinstance(node, list) and isinstance(part, int) and 0 <= part < len(node)) or (
+                isinstance(node, dict) and part in node):
+            path.append(part)
+            node = node[part]
+        elif not _union_member(part, node):
+            break  # a missing key: what holds it is taken out
+    return path
+
+
+def _take_out(data: dict[str, Any], exc: ValidationError, touched: list[str], lost: set[str]) -> bool:
+    """Take the values with errors out of ``data``; False when there is nothing left to check."""
+    marks: list[list[Any]] = []
+    for err in exc.errors():
+        path = _data_path(data, err["loc"])
+        if not path:
+            return False  # the file as a whole is wrong
+        if path[0] in _ARRAYS:
+            if len(path) == 1:
+                return False  # e.g. no [[subsystem]] at all
+            if len(path) == 2 or path[2] == "name":
+                path = path[:2]  # a wrong entry or a wrong name: the whole entry
+        marks.append(path if path[0] != "run" else ["run"])
+    changed = False
+    for path in marks:
+        if path == ["run"]:
+            if "run" not in touched:
+                data["run"], changed = dict(_RUN_STANDIN), True
+                touched.append("run")
+            continue
+        words, node, parent = [], data, None
+        for part in path:
+            if isinstance(node, list):
+                entry = node[part]
+                name = entry.get("name") if isinstance(entry, dict) else None
+                words.append(name if isinstance(name, str) else f"#{part + 1}")
+            else:
+                words.append(str(part))
+            parent, node = node, node[part]
+            if node is _DROP:
+                break
+        if node is _DROP or parent is None:
+            continue  # already taken out with what holds it
+        parent[path[-1]] = _DROP
+        changed = True
+        touched.append(".".join(words))
+        if path[0] in _ARRAYS and len(path) == 2:
+            lost.add(str(path[0]))
+    _purge(data)
+    return changed
+
+
+def _purge(node: Any) -> None:
+    """Remove the values marked ``_DROP`` (dict keys and list entries)."""
+    if isinstance(node, dict):
+        for k in [k for k, v in node.items() if v is _DROP]:
+            del node[k]
+        for v in node.values():
+            _purge(v)
+    elif isinstance(node, list):
+        node[:] = [v for v in node if v is not _DROP]
+        for v in node:
+            _purge(v)

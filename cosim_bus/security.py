@@ -13,9 +13,9 @@ and optional watchers (``cosim watch``) one each.
 The rules are an allow-list under ``default_permission: "deny"``; each identity may, on the keys of its run
 (see :mod:`cosim_bus.protocol.keys`)::
 
-    supplier N     declare its queryables, receive queries and send replies on sub/N/{describe,step,top};
+    supplier N     declare its queryables, receive queries and send replies on sub/N/{describe,step,top,restore};
                    declare its token sub/N/alive; publish sub/N/out; receive ctl/stop
-    coordinator    send queries to and receive replies from every sub/*/{describe,step,top}; see the
+    coordinator    send queries to and receive replies from every sub/*/{describe,step,top,restore}; see the
                    sub/*/alive tokens; publish ctl/stop, bcc/status, bcc/row, declare bcc/alive;
                    subscribe to sub/*/out, bcc/status and bcc/row
     watcher        subscribe to bcc/status and bcc/row
@@ -35,11 +35,8 @@ from typing import Any, Literal
 
 from .protocol import keys
 
-__all__ = ["TlsFiles", "Identities", "access_control", "render_json5", "open_failure_hint", "check_endpoints",
-           "PHASES"]
+__all__ = ["TlsFiles", "Identities", "access_control", "render_json5", "open_failure_hint", "check_endpoints"]
 
-#: The queryables of a subsystem service.
-PHASES = ("describe", "step", "top")
 _TLS = "transport/link/tls"
 
 
@@ -231,7 +228,7 @@ def access_control(runs: Sequence[str], subsystems: Sequence[str], ids: Identiti
     policies: list[dict[str, Any]] = []
 
     def queryables(name: str) -> list[str]:
-        return [keys.sub_key(run, name, phase) for run in runs for phase in PHASES]
+        return [keys.sub_key(run, name, phase) for run in runs for phase in keys.PHASES]
 
     stops = [keys.ctl_stop(run) for run in runs]
     for name in subsystems:

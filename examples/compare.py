@@ -8,6 +8,7 @@ anywhere with ``python examples/<name>/accuracy.py``.
 from __future__ import annotations
 
 import importlib.util
+import itertools
 import math
 import sys
 import tempfile
@@ -92,7 +93,7 @@ def markdown(rows: Sequence[Mapping[str, Any]], columns: Sequence[tuple[str, str
 def add_orders(rows: Sequence[dict[str, Any]], keys: Sequence[str]) -> None:
     """Give each row after the first ``order <key>`` against the row before it (rows sorted by dt, coarse
     first), for ``key`` and ``late <key>`` of every key, and for max |g|."""
-    for a, b in zip(rows, rows[1:]):
+    for a, b in itertools.pairwise(rows):
         ratio = a["dt"] / b["dt"]
         for k in (*keys, "max_abs_g"):
             for kk in (k, f"late {k}"):

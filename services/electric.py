@@ -17,6 +17,7 @@ branch (from the node), voltages are node-to-ground; SI units (V, A, H, F, ohm, 
 
 ``CurrentSource`` delivers i_s(t) = I0 + I1 sin(w t + phi) into the node and takes no input. A source has
 no relative order; it declares ``order`` (default 2) and exposes i_s, ..., i_s^(order) exactly.
+``VoltageSource`` is the ideal voltage source e(t) = V0 + V1 sin(w t + phi), output ``v``, the same way.
 
 Common parameters: ``integrator`` (euler, heun, rk4) and ``substeps`` (integrator steps per macro step).
 Serve one with ``cosim serve services/electric.py:InductiveBranch --name L1``.
@@ -143,31 +144,51 @@ class CapacitiveBranch(_Stepped):
         return {"v": {"i": self._Rs if self._Rs > 0 else 1.0 / self._C}}
 
 
-class CurrentSource(Subsystem):
-    """i_s(t) = I0 + I1 sin(w t + phi), exact; exposes derivatives up to ``order``."""
+class _Sine(Subsystem):
+    """y(t) = A0 + A1 sin(w t + phi), exact; exposes derivatives up to ``order``; no input."""
 
-    def __init__(self, I0: float = 1.0, I1: float = 0.5, w: float = 2.0, phi: float = 0.0, order: int = 2) -> None:
+    PORT, UNIT = "y", ""
+
+    def __init__(self, A0: float, A1: float, w: float, phi: float, order: int) -> None:
         if not isinstance(order, int) or not 0 <= order <= 8:
             raise ValueError(f"order must be an int in 0..8, got {order!r}")
-        self._I0, self._I1, self._w, self._phi, self._order = float(I0), float(I1), float(w), float(phi), order
+        self._A0, self._A1, self._w, self._phi, self._order = float(A0), float(A1), float(w), float(phi), order
         self._t = 0.0
 
     def value(self, t: float, k: int = 0) -> float:
-        """d^k i_s / dt^k at t."""
-        s = self._I1 * self._w**k * math.sin(self._w * t + self._phi + k * math.pi / 2)
-        return s + (self._I0 if k == 0 else 0.0)
+        """d^k y / dt^k at t."""
+        s = self._A1 * self._w**k * math.sin(self._w * t + self._phi + k * math.pi / 2)
+        return s + (self._A0 if k == 0 else 0.0)
 
     def describe(self) -> Description:
-        return Description(inputs=[], outputs=[Output("i", self._order, "A")])
+        return Description(inputs=[], outputs=[Output(self.PORT, self._order, self.UNIT)])
 
     def step(self, t: float, dt: float, u: Mapping[str, float]) -> None:
         self._t = t + dt
 
     def derivatives(self) -> dict[str, list[float]]:
-        return {"i": [self.value(self._t, k) for k in range(self._order)]}
+        return {self.PORT: [self.value(self._t, k) for k in range(self._order)]}
 
     def top(self, u: Mapping[str, float]) -> dict[str, float]:
-        return {"i": self.value(self._t, self._order)}
+        return {self.PORT: self.value(self._t, self._order)}
 
     def top_jacobian(self, u: Mapping[str, float]) -> dict[str, dict[str, float]]:
-        return {"i": {}}
+        return {self.PORT: {}}
+
+
+class CurrentSource(_Sine):
+    """i_s(t) = I0 + I1 sin(w t + phi) into the node."""
+
+    PORT, UNIT = "i", "A"
+
+    def __init__(self, I0: float = 1.0, I1: float = 0.5, w: float = 2.0, phi: float = 0.0, order: int = 2) -> None:
+        super().__init__(I0, I1, w, phi, order)
+
+
+class VoltageSource(_Sine):
+    """e(t) = V0 + V1 sin(w t + phi) at the node (an ideal source: it takes no current input)."""
+
+    PORT, UNIT = "v", "V"
+
+    def __init__(self, V0: float = 1.0, V1: float = 0.0, w: float = 2.0, phi: float = 0.0, order: int = 2) -> None:
+        super().__init__(V0, V1, w, phi, order)

@@ -20,7 +20,8 @@ Output: ``p`` (outlet pressure), relative order 1::
 drained by the compressor. State: mdot (pipe flow), p_acc. Input: ``p`` (pressure at the merging point).
 Output: ``mdot`` (flow into the pipe), relative order 1::
 
-    dmdot/dt  = (p - p_acc - K_f mdot |mdot|) / I             lumped inertance I = L / A, quadratic friction
+    dmdot/dt  = (p - p_acc - K_f mdot |mdot|) / I             lumped inertance I = L / A (``inertance``),
+                                                              quadratic friction
     dp_acc/dt = (R T_v / V_a) (mdot - mdot_c)
     mdot_c    = eta V_disp p_acc / (R T_v)                    compressor: fixed displacement, suction density
 
@@ -123,12 +124,12 @@ class Evaporator(_Lumped):
 class SuctionLine(_Lumped):
     """Pipe inertance with quadratic friction into an accumulator drained by the compressor."""
 
-    def __init__(self, I: float = 1e5, K_f: float = 1.28e-4, V_a: float = 0.01, T_v: float = 268.0,
+    def __init__(self, inertance: float = 1e5, K_f: float = 1.28e-4, V_a: float = 0.01, T_v: float = 268.0,
                  V_disp: float = 0.003, eta: float = 1.0, m0: float = 0.0, p_acc0: float = 3.5,
                  integrator: str = "rk4", substeps: int = 2) -> None:
         super().__init__(integrator, substeps)
-        _positive(I=I, K_f=K_f, V_a=V_a, T_v=T_v, V_disp=V_disp, eta=eta, p_acc0=p_acc0)
-        self._gain = 1e8 / float(I)  # (g/s^2) per bar: 1e5 Pa/bar * 1e3 g/kg / (L / A)
+        _positive(inertance=inertance, K_f=K_f, V_a=V_a, T_v=T_v, V_disp=V_disp, eta=eta, p_acc0=p_acc0)
+        self._gain = 1e8 / float(inertance)  # (g/s^2) per bar: 1e5 Pa/bar * 1e3 g/kg / (L / A)
         self._Kf = float(K_f)
         self._ca = R_GAS * T_v / V_a / BAR  # bar per gram
         self._drain = eta * V_disp * BAR / (R_GAS * T_v)  # g/s per bar of p_acc

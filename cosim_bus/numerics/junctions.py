@@ -301,9 +301,9 @@ def _compile_one(j: Junction, problems: list[str], taken_b: set[str], taken_c: s
         var = Variable(z, 0.0 if j.initial is None else j.initial, f"the common {common}", feeds)
         row = Row(name(f"{j.name}_sum", taken_c, "constraint"), tuple(sums), (),
                   f"{summed}s sum to zero: {format_terms(sums)} = 0")
-        links = tuple(Link(b.subsystem, b.common.name, ((z, 1.0),), f"the common {common}")  # type: ignore[union-attr]
-                      for b in feeds_common)
-        return Compiled(j.name, j.kind, "scalar conflict", (), (var,), (row,), links)
+        fed = tuple(Link(b.subsystem, b.common.name, ((z, 1.0),), f"the common {common}")  # type: ignore[union-attr]
+                    for b in feeds_common)
+        return Compiled(j.name, j.kind, "scalar conflict", (), (var,), (row,), fed)
 
     # -- vector conflict: p >= 2 elements decide the common variable ------------------------------------
     if j.initial is not None:
@@ -392,7 +392,7 @@ def _compile_one(j: Junction, problems: list[str], taken_b: set[str], taken_c: s
             terms = tuple((n, -c / eliminated.sign) for n, c in (*kirchhoff, *sums))
             links.append(Link(eliminated.subsystem, eliminated.summed.name, terms,
                               f"{summed}s sum to zero, solved for {eliminated.subsystem}'s: {format_terms(terms)}"))
-    notes = ()
+    notes: tuple[str, ...] = ()
     if stiff:
         notes = (f"{ref.subsystem} takes no {summed} and absorbs the imbalance: no Kirchhoff row",)
     return Compiled(j.name, j.kind, "vector conflict", tuple(b.subsystem for b in providers),

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from .. import PROTOCOL_VERSION
 
@@ -107,6 +107,15 @@ class DescribeReply(_Message):
     capabilities: Capabilities = Capabilities()
     initial: Matrix
     software: str = ""
+
+    @model_validator(mode="after")
+    def _initial_fits_the_outputs(self) -> DescribeReply:
+        """``initial`` holds y..y^(q-1) of each output: one row per output, q values in it."""
+        want = [o.order for o in self.outputs]
+        if [len(row) for row in self.initial] != want:
+            raise ValueError(f"initial must hold one row per output with q values each (lengths {want}), got "
+                             f"lengths {[len(row) for row in self.initial]}")
+        return self
 
 
 class WindowSpec(BaseModel):

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..config import BoundarySpec, ConstraintSpec, InputLink, JunctionSpec, SubsystemSpec, SystemConfig
+from ..config import BoundarySpec, ConstraintSpec, InputLink, JunctionSpec, SystemConfig
 from ..errors import ConfigError, ProtocolError, SingularJacobianError
 from ..numerics import fd_steps, newton_direction
 from ..numerics.junctions import Bond, Compiled, Junction, Port, compile_junctions, format_terms
@@ -49,28 +49,31 @@ class Expansion:
         return out
 
 
+def _port(spec: JunctionSpec, sub: str, desc: DescribeReply, key: str, name: str | None,
+          problems: list[str]) -> Port | None:
+    """A bond's port with its causality from the description: an output is decided by the subsystem."""
+    if name is None:
+        return None
+    outs = {o.name: o.order for o in desc.outputs}
+    ins = {p.name for p in desc.inputs}
+    if name in outs:
+        return Port(name, True, outs[name])
+    if name in ins:
+        return Port(name, False)
+    problems.append(f"junction.{spec.name}.bond.{sub}.{key}: {sub} has no port {name!r} "
+                    f"(inputs: {', '.join(sorted(ins)) or 'none'}; outputs: {', '.join(sorted(outs)) or 'none'})")
+    return None
+
+
 def _declared(spec: JunctionSpec, descriptions: Mapping[str, DescribeReply], problems: list[str]) -> Junction:
     effort = spec.kind == "common-effort"
     bonds = []
     for b in spec.bonds:
         desc = descriptions[b.subsystem]
-        ins = {p.name for p in desc.inputs}
-        outs = {o.name: o.order for o in desc.outputs}
-
-        def port(key: str, name: str | None) -> Port | None:
-            if name is None:
-                return None
-            if name in outs:
-                return Port(name, True, outs[name])
-            if name in ins:
-                return Port(name, False)
-            problems.append(f"junction.{spec.name}.bond.{b.subsystem}.{key}: {b.subsystem} has no port {name!r} "
-                            f"(inputs: {', '.join(sorted(ins)) or 'none'}; outputs: "
-                            f"{', '.join(sorted(outs)) or 'none'})")
-            return None
-
-        e, f = port("effort", b.effort), port("flow", b.flow)
-        integral = port("momentum", b.momentum) if effort else port("displacement", b.displacement)
+        e = _port(spec, b.subsystem, desc, "effort", b.effort, problems)
+        f = _port(spec, b.subsystem, desc, "flow", b.flow, problems)
+        integral = _port(spec, b.subsystem, desc, "momentum", b.momentum, problems) if effort else \
+            _port(spec, b.subsystem, desc, "displacement", b.displacement, problems)
         bonds.append(Bond(b.subsystem, e if effort else f, f if effort else e, integral, b.sign, b.initial))
     return Junction(spec.name, effort, tuple(bonds), spec.initial, spec.eliminate)
 
@@ -104,9 +107,7 @@ def expand_junctions(config: SystemConfig, descriptions: Mapping[str, DescribeRe
         for link in c.links:
             links.setdefault(link.subsystem, {})[link.port] = InputLink.model_construct(
                 from_=[src for src, _ in link.terms], gain=[g for _, g in link.terms], offset=0.0)
-    subsystems = [s if s.name not in links else
-                  SubsystemSpec.model_construct(name=s.name, source=s.source, parameters=s.parameters,
-                                                inputs={**s.inputs, **links[s.name]})
+    subsystems = [s if s.name not in links else s.model_copy(update={"inputs": {**s.inputs, **links[s.name]}})
                   for s in config.subsystems]
     boundaries = [*config.boundaries, *(BoundarySpec.model_construct(name=v.name, initial=v.initial, unit="")
                                         for c in compiled for v in c.boundary)]
@@ -200,8 +201,8 @@ def check_initial_jacobian(co: Coordinator) -> FloatArray | None:
     assert co.plan is not None
     expansion = expand_junctions(co.config, co.descriptions)
     raise ConfigError([f"ds/dz at the initial point (z0 = {co.plan.z0.tolist()}): {problem}; no z can "
-                       "satisfy the constraints there, nothing was stepped"]
-                      + _singular_culprits(J, co.plan, expansion))
+                       "satisfy the constraints there, nothing was stepped",
+                       *_singular_culprits(J, co.plan, expansion)])
 
 
 def _singular_culprits(J: FloatArray, plan: Plan, expansion: Expansion) -> list[str]:
@@ -224,16 +225,30 @@ def _singular_culprits(J: FloatArray, plan: Plan, expansion: Expansion) -> list[
             return f"junction.{c.junction}: constraint {name} ({r.meaning}, index {r.index})"
         return f"constraint.{name}"
 
-    cols = [l for l in range(J.shape[1]) if float(np.abs(J[:, l]).max()) <= tiny]
+    cols = [c for c in range(J.shape[1]) if float(np.abs(J[:, c]).max()) <= tiny]
     rows = [i for i in range(J.shape[0]) if float(np.abs(J[i]).max()) <= tiny]
-    for l in cols:
-        name = plan.boundary[l]
-        words = _words(origin, name)
-        lines.append(f"{label_boundary(name)} moves no sliding variable at the initial point: the top "
-                     f"derivatives of the outputs it reaches do not depend on it there. The element it feeds "
-                     f"must respond to its {words[1]} input within its declared relative order (declare the "
-                     f"order at which it does), or take the {words[0]} as input instead so that the junction "
-                     "feeds it")
+    for col in cols:
+        name = plan.boundary[col]
+        if name not in origin:
+            lines.append(f"boundary.{name} moves no sliding variable at the initial point: the top derivatives "
+                         "of the outputs it reaches do not depend on it there")
+            continue
+        c = origin[name][0]
+        v = next(v for v in c.boundary if v.name == name)
+        common, summed = _words(origin, name)
+        if c.case == "scalar conflict":
+            fed = {f.partition(".")[0] for f in v.feeds}
+            flows = ", ".join(ref for r in c.rows for ref, _ in r.outputs if ref.partition(".")[0] in fed)
+            lines.append(f"{label_boundary(name)} moves no sliding variable at the initial point: no element's "
+                         f"{summed} ({flows}) responds to the {common} within its declared relative order there. "
+                         f"One of them must (declare the relative order at which its {summed} does respond), "
+                         f"or one element must decide the {common} (output it)")
+        else:
+            sub = v.feeds[0].partition(".")[0]
+            lines.append(f"{label_boundary(name)} moves no sliding variable at the initial point: the {common} "
+                         f"of {sub} does not respond to the {summed} it is fed ({v.feeds[0]}) within its declared "
+                         f"relative order there. {sub} must (declare the relative order at which it does), or "
+                         f"take the {common} as input so that the junction feeds it")
     for i in rows:
         name = plan.constraints[i]
         words = _words(origin, name)
@@ -243,11 +258,12 @@ def _singular_culprits(J: FloatArray, plan: Plan, expansion: Expansion) -> list[
     if not cols and not rows:
         _, _, vt = np.linalg.svd(J)
         null = vt[-1]
-        involved = [plan.boundary[l] for l in np.flatnonzero(np.abs(null) > 0.1 * np.abs(null).max())]
+        involved = [plan.boundary[c] for c in np.flatnonzero(np.abs(null) > 0.1 * np.abs(null).max())]
         lines.append("the columns of " + ", ".join(label_boundary(n) for n in involved) + " are linearly "
-                     "dependent: these boundary variables act on the constraints in the same proportion "
-                     "(two elements that answer identically to their inputs); change one of them or the "
-                     "initial point")
+                     "dependent: these boundary variables act on the constraints in the same proportion, so "
+                     "no combination of them can move every constraint. A bond whose 'sign' does not match "
+                     "the direction in which its subsystem counts the flow gives exactly this: check the "
+                     "signs of these bonds")
     return lines
 
 

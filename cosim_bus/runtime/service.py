@@ -11,6 +11,7 @@ import logging
 import math
 import os
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -42,7 +43,7 @@ from ..protocol import (
 from ..subsystem import Description, Subsystem
 from .loader import bind_parameters
 
-__all__ = ["SubsystemService"]
+__all__ = ["SubsystemService", "QueryBudget"]
 
 log = logging.getLogger(__name__)
 
@@ -57,6 +58,40 @@ def _finite(values: Sequence[float]) -> bool:
     return all(math.isfinite(v) for v in values)
 
 
+@dataclass(frozen=True)
+class QueryBudget:
+    """How much of y^(q) a supplier answers (``cosim serve --max-queries-per-step N --max-window W``).
+
+    A z-query is one trial input at which y^(q) is evaluated for a reply: each row of ``points`` (in a step
+    or a top request) counts one, a window the samples its fit takes. ``max_queries_per_step`` caps them
+    per state (the state after step k, whichever requests ask); a window gets at most what is left, so it
+    may come back not converged, and the coordinator then narrows it or asks exactly. ``max_window`` caps
+    a window's half-width along each input (sum over its axes of |axis_i|). An over-budget request is
+    refused with code ``budget`` before anything is stepped or evaluated.
+    """
+
+    max_queries_per_step: int | None = None
+    max_window: float | None = None
+
+    def problems(self) -> list[str]:
+        out = []
+        if self.max_queries_per_step is not None and self.max_queries_per_step < 1:
+            out.append(f"--max-queries-per-step {self.max_queries_per_step}: must be at least 1 (a step "
+                       "needs y^(q) at one point at least)")
+        if self.max_window is not None and not (math.isfinite(self.max_window) and self.max_window > 0):
+            out.append(f"--max-window {self.max_window}: must be a positive number (a half-width in the "
+                       "units of the inputs)")
+        return out
+
+    def describe(self) -> str:
+        parts = []
+        if self.max_queries_per_step is not None:
+            parts.append(f"at most {self.max_queries_per_step} z-queries per step")
+        if self.max_window is not None:
+            parts.append(f"windows of half-width at most {self.max_window:g}")
+        return ", ".join(parts) or "no budget"
+
+
 class SubsystemService:
     """Serves one subsystem under the name ``name``.
 
@@ -67,11 +102,22 @@ class SubsystemService:
         describe request.
     name
         The subsystem's name in the system (``--name``).
+    run_id
+        The one run this service serves (a service on the bus answers its run's keys only); a request for
+        another run, a describe included, is refused with ``wrong_run``. None: any run, each describe
+        starting a new one (the in-memory transport).
+    budget
+        The supplier's cap on z-queries per step and on window widths.
     """
 
-    def __init__(self, factory: type[Subsystem], name: str, state_dir: Path | None = None) -> None:
+    def __init__(self, factory: type[Subsystem], name: str, state_dir: Path | None = None, *,
+                 run_id: str | None = None, budget: QueryBudget | None = None) -> None:
         self.factory = factory
         self.name = name
+        self.run_id = run_id
+        self.budget = budget or QueryBudget()
+        self._used: dict[int, int] = {}  # z-queries answered at each recent state
+        self.refused_over_budget = 0
         # checkpoints after every step, on this machine only, when the class can save and restore its state
         self.state_dir = state_dir if state_dir is not None and factory.offers_checkpoints() else None
         if self.state_dir is not None:
@@ -102,6 +148,8 @@ class SubsystemService:
                     f"protocol version {msg.protocol} is not supported; this service speaks "
                     f"{PROTOCOL_VERSION} (cosim-bus {__version__}): upgrade the older side",
                 )
+            if self.run_id is not None and run_id != self.run_id:
+                raise _Refused("wrong_run", f"this service serves run {self.run_id!r} only, not {run_id!r}")
             if isinstance(msg, DescribeRequest):
                 return self._describe(msg)
             if isinstance(msg, StepRequest):
@@ -114,6 +162,8 @@ class SubsystemService:
         except ProtocolError as exc:
             return self._error(run_id, step, exc.code, str(exc))
         except _Refused as exc:
+            if exc.code == "budget":
+                self.refused_over_budget += 1
             return self._error(run_id, step, exc.code, str(exc))
         except Exception as exc:  # the supplier's code failed: report it, keep serving
             log.exception("subsystem %s failed", self.name)
@@ -138,6 +188,7 @@ class SubsystemService:
         if not isinstance(desc, Description):
             raise _Refused("bad_description", f"{self.factory.__name__}.describe() must return a Description")
         self._sub, self._run_id, self._state, self._last_step = sub, req.run_id, 0, None
+        self._used = {}
         if self.state_dir is not None and not self._checkpoint_path(req.run_id, 0).exists():
             self._checkpoint(sub, None)
         self._inputs = [p.name for p in desc.inputs]
@@ -175,12 +226,15 @@ class SubsystemService:
         points = [self._input_map(p, f"points[{i}]") for i, p in enumerate(req.points)]
         if req.window is not None:
             self._check_window(req.window)
+        samples = self._charge(self._state + 1, len(points), req.window)  # before stepping: refused, no step
         sub.step(float(req.t), float(req.dt), u)
         self._state += 1
+        for old in [k for k in self._used if k < self._state - 4]:
+            del self._used[old]
         # The state has moved on: whatever happens now is the answer to this step, also for a retry.
         try:
             top, jac = self._evaluate(sub, points, req.jacobian)
-            window = self._fit_window(sub, req.window) if req.window is not None else None
+            window = self._fit_window(sub, req.window, samples) if req.window is not None else None
             reply = encode(StepReply(run_id=req.run_id, subsystem=self.name, step=req.step,
                                      derivatives=self._derivatives(), top=top, jacobian=jac, window=window))
         except _Refused as exc:
@@ -233,8 +287,9 @@ class SubsystemService:
         points = [self._input_map(p, f"points[{i}]") for i, p in enumerate(req.points)]
         if req.window is not None:
             self._check_window(req.window)
+        samples = self._charge(self._state, len(points), req.window)
         top, jac = self._evaluate(sub, points, req.jacobian)
-        window = self._fit_window(sub, req.window) if req.window is not None else None
+        window = self._fit_window(sub, req.window, samples) if req.window is not None else None
         return encode(TopReply(run_id=req.run_id, subsystem=self.name, state=self._state, top=top,
                                jacobian=jac, window=window))
 
@@ -246,7 +301,36 @@ class SubsystemService:
         if not (_finite(spec.center) and all(_finite(a) for a in spec.axes)):
             raise _Refused("non_finite", "the window holds a non-finite value")
 
-    def _fit_window(self, sub: Subsystem, spec: WindowSpec) -> WindowFit:
+    def _charge(self, state: int, points: int, window: WindowSpec | None) -> int:
+        """Count ``points`` z-queries (and a window) against the budget of ``state``, or refuse them.
+
+        Returns the most samples the window may take.
+        """
+        cap, widest = self.budget.max_queries_per_step, self.budget.max_window
+        if window is not None and widest is not None:
+            reach = np.sum(np.abs(np.asarray(window.axes, dtype=float)), axis=0)
+            for name, half in zip(self._inputs, reach.tolist()):
+                if half > widest * (1 + 1e-12):
+                    raise _Refused("budget", f"the window reaches {half:.6g} from its center on input {name!r}; "
+                                             f"{self.name} answers windows of half-width at most {widest:g} "
+                                             "(its supplier's --max-window): make the coordinator's n * eps0 "
+                                             f"at most {widest:g}, or set coordinator.zquery = \"exact\"")
+        samples = window.max_samples if window is not None else 0
+        if cap is None:
+            return samples
+        used = self._used.get(state, 0)
+        least = 2 ** len(window.axes) if window is not None else 0  # the smallest grid of a window fit
+        if used + points + least > cap:
+            asked = f"{points} point{'s' if points != 1 else ''}" + (" and a window" if window is not None else "")
+            raise _Refused("budget", f"z-query budget of state {state} used up: {self.name} answers at most "
+                                     f"{cap} z-queries per step (its supplier's --max-queries-per-step; a trial "
+                                     f"point counts one, a window the samples its fit takes); {used} answered, "
+                                     f"this request asks for {asked}. Lower coordinator.n, use analytic "
+                                     "Jacobians (jacobian = \"auto\") or ask the supplier for a larger budget")
+        self._used[state] = used + points
+        return min(samples, cap - used - points)
+
+    def _fit_window(self, sub: Subsystem, spec: WindowSpec, max_samples: int | None = None) -> WindowFit:
         center = np.asarray(spec.center, dtype=float)
         axes = np.asarray(spec.axes, dtype=float)
         names = self._inputs
@@ -256,7 +340,10 @@ class SubsystemService:
             return np.array([[float(_lookup(got, o, "top()")) for o in self._outputs]
                              for got in (sub.top(dict(zip(names, r.tolist()))) for r in rows)])
 
-        fit = fit_adaptive(f, axes.shape[0], len(self._outputs), spec.tol, spec.max_samples)
+        fit = fit_adaptive(f, axes.shape[0], len(self._outputs), spec.tol,
+                           spec.max_samples if max_samples is None else max_samples)
+        if self.budget.max_queries_per_step is not None:
+            self._used[self._state] = self._used.get(self._state, 0) + fit.samples
         return WindowFit(degree=fit.degree, coefficients=fit.coeffs.ravel().tolist(),
                          error=fit.error.tolist(), converged=fit.converged, samples=fit.samples)
 

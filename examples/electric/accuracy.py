@@ -204,7 +204,7 @@ KEYS = {"scalar": ("z.node", "L1.i", "L2.i", "L3.i"),
 
 
 def accuracy_table(forms: Sequence[str] = ("scalar", "vector"), dts: Sequence[float] = DTS,
-                   work_dir: Path | None = None) -> dict[str, Any]:
+                   t_end: float | None = None, work_dir: Path | None = None) -> dict[str, Any]:
     """Co-simulate each form at each dt (memory transport, window z-query) and compare with its reference."""
     rows: list[dict[str, Any]] = []
     refs: dict[str, Any] = {}
@@ -212,11 +212,11 @@ def accuracy_table(forms: Sequence[str] = ("scalar", "vector"), dts: Sequence[fl
         path = SCALAR if form == "scalar" else VECTOR
         from cosim_bus.config import load_system
 
-        t_end = load_system(path).config.run.t_end
+        horizon = t_end or load_system(path).config.run.t_end
         ref = ScalarReference(path) if form == "scalar" else VectorReference(path)
-        sol = ref.solve(t_end)
+        sol = ref.solve(horizon)
         at = ref.columns(sol)
-        grid = np.linspace(0.0, t_end, 1001)
+        grid = np.linspace(0.0, horizon, 1001)
         info: dict[str, Any] = {"status": sol.status, "nfev": int(sol.nfev)}
         if form == "scalar":
             info["max_abs_g"] = float(np.max(np.abs(at(grid)["g"])))
@@ -225,7 +225,7 @@ def accuracy_table(forms: Sequence[str] = ("scalar", "vector"), dts: Sequence[fl
             info["z0"] = ref.initial_z()
         refs[form] = info
         for dt in dts:
-            summary, cols = compare.run(path, [f"run.dt={dt}"], work_dir)
+            summary, cols = compare.run(path, [f"run.dt={dt}", f"run.t_end={horizon}"], work_dir)
             err = compare.errors(cols, at, KEYS[form])
             rows.append({"form": form, "dt": dt, "status": summary.status, "steps": summary.steps,
                          "converged": summary.converged, "index": summary.index,

@@ -137,11 +137,12 @@ class Reference:
         return at
 
 
-def accuracy_table(dts: Sequence[float] = DTS, work_dir: Path | None = None) -> dict[str, Any]:
+def accuracy_table(dts: Sequence[float] = DTS, t_end: float | None = None,
+                   work_dir: Path | None = None) -> dict[str, Any]:
     """Co-simulate at each dt (memory transport, window z-query) and compare with the reference."""
     from cosim_bus.config import load_system
 
-    t_end = load_system(SYSTEM).config.run.t_end
+    t_end = t_end or load_system(SYSTEM).config.run.t_end
     ref = Reference()
     sol = ref.solve(t_end)
     at = ref.columns(sol)
@@ -149,7 +150,7 @@ def accuracy_table(dts: Sequence[float] = DTS, work_dir: Path | None = None) -> 
     cols = at(grid)
     rows: list[dict[str, Any]] = []
     for dt in dts:
-        summary, run = compare.run(SYSTEM, [f"run.dt={dt}"], work_dir)
+        summary, run = compare.run(SYSTEM, [f"run.dt={dt}", f"run.t_end={t_end}"], work_dir)
         rows.append({"dt": dt, "status": summary.status, "steps": summary.steps, "converged": summary.converged,
                      "index": summary.index, **compare.errors(run, at, KEYS)})
     compare.add_orders(rows, KEYS)

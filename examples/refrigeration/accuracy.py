@@ -100,7 +100,7 @@ class Reference:
         return mA, m_line - mA, fl
 
     def rhs(self, t: float, x: np.ndarray) -> np.ndarray:
-        mA, mB, fl = self.outlets(x)
+        mA, _, fl = self.outlets(x)
         p, m_line, p_acc = x[0], x[5], x[6]
         dx = np.zeros(7)
         dx[0] = self.c[0] * (fl[0][1] - mA)
@@ -111,7 +111,7 @@ class Reference:
         L = self.line
         c_a = R_GAS * L["T_v"] / L["V_a"] / BAR
         drain = L["eta"] * L["V_disp"] * BAR / (R_GAS * L["T_v"])
-        dx[5] = 1e8 / L["I"] * (p - p_acc - L["K_f"] * m_line * abs(m_line))
+        dx[5] = 1e8 / L["inertance"] * (p - p_acc - L["K_f"] * m_line * abs(m_line))
         dx[6] = c_a * (m_line - drain * p_acc)
         return dx
 
@@ -124,8 +124,8 @@ class Reference:
         return np.array([*x, self.line["m0"], self.line["p_acc0"]], dtype=float)
 
     def initial_z(self) -> tuple[float, float]:
-        mA, mB, _ = self.outlets(self.x0())
-        return mA, mB
+        m_a, m_b, _ = self.outlets(self.x0())
+        return m_a, m_b
 
     def solve(self, t_end: float) -> Any:
         return solve_ivp(self.rhs, (0.0, t_end), self.x0(), method="Radau", rtol=compare.RTOL,
@@ -188,7 +188,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     JSON_PATH.write_text(json.dumps(table, indent=2) + "\n", encoding="utf-8")
     print(markdown(table))
     r = table["reference"]
-    print(f"\nconsistent outlet flows at t = 0: " + ", ".join(f"{v:.15g}" for v in r["z0"]) + " g/s")
+    print("\nconsistent outlet flows at t = 0: " + ", ".join(f"{v:.15g}" for v in r["z0"]) + " g/s")
     e = r["end"]
     print(f"reference at t = {table['setup']['t_end']:g} s: p = {e['A.p']:.4g} bar (T_sat = {r['t_sat_end']:.2f} C), "
           f"mdot_A = {e['z.merge_A']:.4g} g/s, mdot_B = {e['z.merge_B']:.4g} g/s, mdot_line = {e['line.mdot']:.4g} g/s")

@@ -1,0 +1,48 @@
+"""Loading the examples' accuracy scripts (examples/ is not a package) without leaving bytecode."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+from types import ModuleType
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+
+
+def load_example(name: str) -> ModuleType:
+    spec = importlib.util.spec_from_file_location(f"example_{name}_accuracy", EXAMPLES / name / "accuracy.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    dont_write, sys.dont_write_bytecode = sys.dont_write_bytecode, True
+    try:
+        spec.loader.exec_module(module)
+    finally:
+        sys.dont_write_bytecode = dont_write
+    return module
+
+
+def _cells(line: str) -> list[float]:
+    return [float(c) for c in line.strip().strip("|").split("|") if c.strip()]
+
+
+def check_published(rows, markdown, name: str, keys) -> None:
+    """The committed accuracy.json holds the numbers of ``rows`` just recomputed (matched by form and dt),
+    and the README's tables are ``markdown`` of the committed json (to the digits shown): a change of the
+    method or of a model that moves them fails here."""
+    import json
+
+    import pytest
+
+    committed = json.loads((EXAMPLES / name / "accuracy.json").read_text(encoding="utf-8"))
+    for got in rows:
+        kept = next(r for r in committed["rows"] if r["dt"] == got["dt"] and r.get("form") == got.get("form"))
+        for key in keys(got):
+            assert got[key] == pytest.approx(kept[key], rel=1e-4), (got.get("form"), got["dt"], key)
+    readme = (EXAMPLES / name / "README.md").read_text(encoding="utf-8")
+    assert f"python examples/{name}/accuracy.py" in readme
+    want = [ln for ln in markdown(committed).splitlines() if ln.startswith("| 0.")]
+    have = [ln for ln in readme.splitlines() if ln.startswith("| 0.")]
+    assert len(have) == len(want), "the README's accuracy tables do not match accuracy.json"
+    for w, h in zip(want, have):
+        assert _cells(h) == pytest.approx(_cells(w), rel=2e-2), (w, h)

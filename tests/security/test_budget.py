@@ -1,0 +1,171 @@
+"""The model-extraction budget: a supplier caps the z-queries per step and the window width it answers.
+
+In memory: what counts, when a request is refused (before anything is stepped or evaluated), and that a
+retried step is not counted twice. Over the bus::
+
+    cosim router ──┬── cosim serve paper_a.py:SubsystemA --name A --max-queries-per-step 2 --max-window 0.5
+                   ├── cosim serve paper_b.py:SubsystemB --name B
+                   └── cosim coordinate fig6a.toml  (window form: refused; exact n = 5: refused; exact n = 1: runs)
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+
+import numpy as np
+import pytest
+
+from cosim_bus import Description, Subsystem
+from cosim_bus.protocol import (
+    DescribeRequest,
+    ErrorReply,
+    StepReply,
+    StepRequest,
+    TopReply,
+    TopRequest,
+    WindowSpec,
+    decode,
+    encode,
+)
+from cosim_bus.runtime.results import read_results
+from cosim_bus.runtime.service import QueryBudget, SubsystemService
+
+from ..bus.conftest import Processes, cosim
+from ..conftest import paper_system
+
+RUN = "budget"
+
+
+class Affine(Subsystem):
+    """x' = u, y = x (q = 1): y' = u at a trial input u."""
+
+    def __init__(self) -> None:
+        self.x = 0.0
+        self.steps = 0
+
+    def describe(self) -> Description:
+        return Description(inputs=["u"], outputs={"y": 1})
+
+    def step(self, t: float, dt: float, u: Mapping[str, float]) -> None:
+        self.x += dt * u["u"]
+        self.steps += 1
+
+    def derivatives(self) -> dict[str, list[float]]:
+        return {"y": [self.x]}
+
+    def top(self, u: Mapping[str, float]) -> dict[str, float]:
+        return {"y": u["u"]}
+
+
+def _service(**budget: float) -> SubsystemService:
+    service = SubsystemService(Affine, "A", run_id=RUN, budget=QueryBudget(**budget))
+    decode(service.handle(encode(DescribeRequest(run_id=RUN, subsystem="A"))))
+    return service
+
+
+def _step(k: int, points: int = 0, window: WindowSpec | None = None) -> bytes:
+    return encode(StepRequest(run_id=RUN, step=k, t=0.1 * k, dt=0.1, inputs=[1.0], points=[[0.5]] * points,
+                              window=window))
+
+
+def _top(state: int, points: int = 1, window: WindowSpec | None = None) -> bytes:
+    return encode(TopRequest(run_id=RUN, state=state, points=[[0.5]] * points, window=window))
+
+
+def test_points_count_per_state_and_an_over_budget_request_is_refused_before_stepping():
+    service = _service(max_queries_per_step=3)
+    assert isinstance(decode(service.handle(_top(0, 3))), TopReply)  # state 0: 3 of 3
+    err = decode(service.handle(_top(0, 1)))
+    assert isinstance(err, ErrorReply) and err.code == "budget"
+    assert "at most 3 z-queries per step" in err.message and "--max-queries-per-step" in err.message
+    assert "3 answered, this request asks for 1 point" in err.message
+    # a step asking for 4 points at the new state is refused whole, and nothing is stepped
+    err = decode(service.handle(_step(0, points=4)))
+    assert isinstance(err, ErrorReply) and err.code == "budget" and service._sub.steps == 0
+    first = service.handle(_step(0, points=2))  # state 1: 2 of 3
+    assert isinstance(decode(first), StepReply) and service._sub.steps == 1
+    assert service.handle(_step(0, points=2)) == first  # a retry: answered from cache, not counted again
+    assert isinstance(decode(service.handle(_top(1, 1))), TopReply)  # 3 of 3
+    assert decode(service.handle(_top(1, 1))).code == "budget"
+    assert isinstance(decode(service.handle(_step(1, points=3))), StepReply)  # a new state, a new budget
+    assert service.refused_over_budget == 3
+
+
+def test_a_window_takes_at_most_what_is_left_and_counts_its_samples():
+    wide = WindowSpec(center=[0.0], axes=[[1.0]], tol=1e-12, max_samples=129)
+    service = _service(max_queries_per_step=7)
+    rep = decode(service.handle(_top(0, 1, window=wide)))
+    assert isinstance(rep, TopReply) and rep.window is not None and rep.window.converged
+    assert rep.window.samples == 5  # y' = u is linear: the first fit (degree 4) converges
+    assert service._used[0] == 6
+    err = decode(service.handle(_top(0, 1, window=wide)))  # 1 left: no room for a point and a window
+    assert err.code == "budget" and "asks for 1 point and a window" in err.message
+    assert isinstance(decode(service.handle(_top(0, 1))), TopReply)  # the last one
+    # with less left than a fit wants, the window is fitted on what is left
+    service = _service(max_queries_per_step=4)
+    rep = decode(service.handle(_top(0, 1, window=wide)))
+    assert isinstance(rep, TopReply) and rep.window is not None and rep.window.samples == 3
+    assert service._used[0] == 4
+
+
+def test_a_window_wider_than_the_supplier_answers_is_refused():
+    service = _service(max_window=0.5)
+    ok = WindowSpec(center=[0.0], axes=[[0.5]], tol=1e-8, max_samples=17)
+    assert isinstance(decode(service.handle(_top(0, window=ok))), TopReply)
+    wide = WindowSpec(center=[0.0], axes=[[0.25], [-0.3]], tol=1e-8, max_samples=17)  # reaches 0.55 on u
+    err = decode(service.handle(_step(0, window=wide)))
+    assert isinstance(err, ErrorReply) and err.code == "budget" and service._sub.steps == 0
+    assert "reaches 0.55 from its center on input 'u'" in err.message
+    assert "half-width at most 0.5" in err.message and "--max-window" in err.message
+
+
+@pytest.mark.parametrize(("budget", "problem"), [
+    ({"max_queries_per_step": 0}, "--max-queries-per-step 0: must be at least 1"),
+    ({"max_window": -1.0}, "--max-window -1.0: must be a positive number"),
+    ({"max_window": float("nan")}, "--max-window nan: must be a positive number"),
+])
+def test_budget_flags_are_checked(budget, problem):
+    assert any(p.startswith(problem) for p in QueryBudget(**budget).problems())
+
+
+def _results(path):
+    return np.array(read_results(path / "results.csv")[1])
+
+
+def test_over_the_bus_the_coordinator_names_the_budget(procs: Processes, router, tmp_path):
+    procs.start(["serve", "services/paper_a.py:SubsystemA", "--name", "A", "--run", RUN, "--mode", "client",
+                 "--connect", router, "--max-queries-per-step", "2", "--max-window", "0.5"], "A")
+    procs.start(["serve", "services/paper_b.py:SubsystemB", "--name", "B", "--run", RUN, "--mode", "client",
+                 "--connect", router], "B")
+    common = ["examples/paper/fig6a.toml", "--run", RUN, "--mode", "client", "--connect", router, "--no-plots",
+              "--set", "run.t_end=3"]
+
+    # the window form asks for windows of half-width n * eps0 = 1
+    proc = cosim("coordinate", *common, "--out", str(tmp_path / "window"))
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    assert "failed at step 0" in proc.stdout
+    assert "subsystem A refused the step request: the window reaches 1 from its center on input 'u'" in proc.stdout
+    assert "--max-window" in proc.stdout
+
+    # five fast iterations need six z-queries per step
+    proc = cosim("coordinate", *common, "--set", "coordinator.zquery=exact", "--set", "coordinator.n=5",
+                 "--out", str(tmp_path / "n5"))
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    summary = json.loads((tmp_path / "n5" / "summary.json").read_text())
+    assert summary["status"] == "failed" and summary["subsystem"] == "A"
+    assert "subsystem A refused the top request: z-query budget of state" in summary["message"]
+    assert "answers at most 2 z-queries per step (its supplier's --max-queries-per-step" in summary["message"]
+
+    # within the budget the run is the same as without one
+    proc = cosim("coordinate", *common, "--set", "coordinator.zquery=exact", "--out", str(tmp_path / "n1"),
+                 "--stop-services")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    from cosim_bus.runtime.local import run_memory
+
+    run_memory(paper_system("fig6a", "run.t_end=3", "coordinator.zquery=exact"), tmp_path / "memory")
+    np.testing.assert_array_equal(_results(tmp_path / "n1"), _results(tmp_path / "memory"))
+    for p in procs.procs[1:]:
+        assert p.wait(10) == 0
+    assert "budget: at most 2 z-queries per step, windows of half-width at most 0.5" in procs.log("A")
+    assert "refused over budget" in procs.log("A")
