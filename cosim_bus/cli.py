@@ -207,41 +207,9 @@ def cmd_coordinate(args: argparse.Namespace) -> int:
 def cmd_serve(args: argparse.Namespace) -> int:
     from .runtime.distributed import serve
 
-    budget = _budget(args)
-    if budget != QueryBudget():
-        return _serve_with_budget(args, budget)
     return serve(args.target, args.name, args.run, _bus(args), publish=not args.no_publish,
-                 state_dir=Path(args.state_dir) if args.state_dir else None)
-
-
-def _serve_with_budget(args: argparse.Namespace, budget: QueryBudget) -> int:
-    """``cosim serve`` with a z-query budget: as ``runtime.distributed.serve``, the service bound to its run
-    and capped by ``budget`` (that function takes neither yet)."""
-    import signal
-    from dataclasses import replace
-
-    from .runtime.distributed import SERVICE_LEASE_MS
-    from .runtime.loader import load_class
-    from .runtime.service import SubsystemService
-    from .transport.zenoh_bus import ServiceHost, open_session
-
-    cls = load_class(args.target, Path.cwd(), field="TARGET")
-    service = SubsystemService(cls, args.name, Path(args.state_dir) if args.state_dir else None,
-                               run_id=args.run, budget=budget)
-    bus = _bus(args)
-    if not bus.config_file:
-        bus = replace(bus, extra=(("transport/link/tx/lease", SERVICE_LEASE_MS), *bus.extra))
-    session = open_session(bus, print)
-    with session, ServiceHost(session, service, args.run, publish=not args.no_publish) as host:
-        signal.signal(signal.SIGTERM, lambda *_: host.stop())
-        signal.signal(signal.SIGINT, lambda *_: host.stop())
-        print(f"cosim serve: {args.name} = {args.target} on run {args.run!r} ({bus.describe()}); "
-              f"budget: {budget.describe()}; waiting for requests", flush=True)
-        while not host.wait(0.5):
-            pass
-    print(f"cosim serve: {args.name} stopped after {service.served} requests "
-          f"({service.refused_over_budget} refused over budget)", flush=True)
-    return 0
+                 state_dir=Path(args.state_dir) if args.state_dir else None, budget=_budget(args),
+                 report=lambda line: print(line, flush=True))
 
 
 def cmd_router(args: argparse.Namespace) -> int:

@@ -32,7 +32,7 @@ from ..transport.zenoh_bus import (
 from .coordinator import Coordinator, FaultPolicy, Progress, new_run_id
 from .loader import load_class
 from .results import RunSummary
-from .service import SubsystemService
+from .service import QueryBudget, SubsystemService
 
 __all__ = ["serve", "coordinate", "run_embedded", "free_port", "DEFAULT_RUN"]
 
@@ -51,14 +51,15 @@ SERVICE_LEASE_MS = 2000
 
 
 def serve(target: str, name: str, run_id: str, bus: BusOptions, *, publish: bool = True,
-          report: Report = print, state_dir: Path | None = None) -> int:
+          report: Report = print, state_dir: Path | None = None, budget: QueryBudget | None = None) -> int:
     """Serve the class named by ``target`` as subsystem ``name`` until stopped (stop message or signal).
 
-    With ``state_dir``, a class that can save and restore its state is checkpointed there after every
-    step, so that a restarted service can resume the run.
+    The service answers only run ``run_id``. With ``state_dir``, a class that can save and restore its
+    state is checkpointed there after every step, so that a restarted service can resume the run;
+    ``budget`` caps the z-queries it answers (the supplier's guard against model extraction).
     """
     cls = load_class(target, Path.cwd(), field="TARGET")
-    service = SubsystemService(cls, name, state_dir=state_dir)
+    service = SubsystemService(cls, name, state_dir=state_dir, run_id=run_id, budget=budget)
     if not bus.config_file:
         bus = replace(bus, extra=(("transport/link/tx/lease", SERVICE_LEASE_MS), *bus.extra))
     session = open_session(bus, report)
@@ -68,10 +69,12 @@ def serve(target: str, name: str, run_id: str, bus: BusOptions, *, publish: bool
 
         signal.signal(signal.SIGTERM, on_signal)
         signal.signal(signal.SIGINT, on_signal)
-        report(f"cosim serve: {name} = {target} on run {run_id!r} ({bus.describe()}); waiting for requests")
+        limits = f"; budget: {budget.describe()}" if budget is not None and budget != QueryBudget() else ""
+        report(f"cosim serve: {name} = {target} on run {run_id!r} ({bus.describe()}){limits}; waiting for requests")
         while not host.wait(0.5):
             pass
-    report(f"cosim serve: {name} stopped after {service.served} requests")
+    refused = f" ({service.refused_over_budget} refused over budget)" if limits else ""
+    report(f"cosim serve: {name} stopped after {service.served} requests{refused}")
     return 0
 
 

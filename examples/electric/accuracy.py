@@ -33,25 +33,8 @@ from scipy.integrate import solve_ivp
 HERE = Path(__file__).resolve().parent
 
 
-def _load_compare():
-    """examples/compare.py, by path (examples/ is not a package), without leaving bytecode."""
-    import importlib.util
-
-    name = "cosim_examples_compare"
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, HERE.parent / "compare.py")
-        assert spec is not None and spec.loader is not None
-        module = importlib.util.module_from_spec(spec)
-        dont_write, sys.dont_write_bytecode = sys.dont_write_bytecode, True
-        try:
-            spec.loader.exec_module(module)
-        finally:
-            sys.dont_write_bytecode = dont_write
-        sys.modules[name] = module
-    return sys.modules[name]
-
-
-compare = _load_compare()
+sys.path.insert(0, str(HERE.parent))
+import compare  # noqa: E402  (examples/compare.py: what the accuracy scripts share)
 SCALAR, VECTOR = HERE / "scalar.toml", HERE / "vector.toml"
 JSON_PATH = HERE / "accuracy.json"
 DTS = (0.1, 0.01)
