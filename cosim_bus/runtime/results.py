@@ -23,7 +23,7 @@ class ResultsWriter:
     def __init__(self, path: Path, columns: Sequence[str]) -> None:
         self.path = path
         self.columns = list(columns)
-        self._f = open(path, "w", encoding="utf-8", newline="\n")  # noqa: SIM115 -- open for the whole run
+        self._f = open(path, "w", encoding="utf-8", newline="\n")
         self._f.write(",".join(self.columns) + "\n")
         self._f.flush()
         self.rows = 0

@@ -16,7 +16,6 @@ from pathlib import Path
 from typing import Any
 
 import msgpack
-
 import numpy as np
 
 from .. import PROTOCOL_VERSION, __version__

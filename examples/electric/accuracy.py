@@ -35,6 +35,7 @@ HERE = Path(__file__).resolve().parent
 
 sys.path.insert(0, str(HERE.parent))
 import compare  # noqa: E402  (examples/compare.py: what the accuracy scripts share)
+
 SCALAR, VECTOR = HERE / "scalar.toml", HERE / "vector.toml"
 JSON_PATH = HERE / "accuracy.json"
 DTS = (0.1, 0.01)

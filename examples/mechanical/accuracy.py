@@ -34,6 +34,7 @@ HERE = Path(__file__).resolve().parent
 
 sys.path.insert(0, str(HERE.parent))
 import compare  # noqa: E402  (examples/compare.py: what the accuracy scripts share)
+
 SYSTEM = HERE / "holding.toml"
 JSON_PATH = HERE / "accuracy.json"
 DTS = (0.01, 0.001)

@@ -22,6 +22,7 @@ The co-simulation is the paper's system file (``fig9b.toml``: lambda = 0.5, n = 
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import sys
@@ -193,7 +194,7 @@ def accuracy_table(fcts: Sequence[str] = FCTS, dts: Sequence[float] = DTS,
         for integ in integrators:
             sel = sorted((r for r in rows if r["fct"] == fct and r["integrator"] == integ),
                          key=lambda r: -r["dt"])
-            for a, b in zip(sel, sel[1:]):
+            for a, b in itertools.pairwise(sel):
                 ratio = math.log10(a["dt"] / b["dt"])
                 orders.append({
                     "fct": fct, "integrator": integ, "dt_coarse": a["dt"], "dt_fine": b["dt"],

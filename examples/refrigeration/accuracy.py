@@ -33,6 +33,7 @@ HERE = Path(__file__).resolve().parent
 
 sys.path.insert(0, str(HERE.parent))
 import compare  # noqa: E402  (examples/compare.py: what the accuracy scripts share)
+
 VECTOR, REDUCED = HERE / "branch.toml", HERE / "branch_reduced.toml"
 JSON_PATH = HERE / "accuracy.json"
 DTS = (0.1, 0.01)

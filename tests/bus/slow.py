@@ -10,7 +10,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "services"))
 
-from paper_a import SubsystemA  # noqa: E402
+from paper_a import SubsystemA
 
 
 class SlowA(SubsystemA):

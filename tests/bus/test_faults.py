@@ -17,7 +17,7 @@ import pytest
 
 from cosim_bus.runtime.results import read_results
 
-from .conftest import COSIM, ROOT, Processes, cosim, free_port, wait_port
+from .conftest import Processes, cosim, free_port, wait_port
 
 SLOW_A = "tests/bus/slow.py:SlowA"
 B = "services/paper_b.py:SubsystemB"
@@ -53,7 +53,7 @@ def start_coordinator(procs: Processes, router: str, run: str, out, *extra: str)
 
 
 def check_kept_rows(out, summary):
-    header, rows = read_results(out / "results.csv")
+    _header, rows = read_results(out / "results.csv")
     assert len(rows) == summary["steps"] + 1 == summary["failed_step"] + 1
     assert [r[0] for r in rows] == pytest.approx([0.1 * k for k in range(len(rows))], abs=1e-9)
     assert np.all(np.isfinite(np.array(rows)[:, 1:-1]))

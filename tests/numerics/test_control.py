@@ -10,6 +10,7 @@ The last part runs the LTI supplier class of ``services/lti.py`` through the in-
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -193,7 +194,7 @@ def test_linear_with_small_eps0_moves_z_by_n_eps0(make, n):
     res = multirate_update(z0, s0, system.J, system.oracle, n=n, eps0=eps0)
     # each fast iteration moved z by at most eps0 (inf norm) ...
     trail = [z0] + [z for z, _ in system.calls]
-    steps = [float(np.max(np.abs(b - a))) for a, b in zip(trail, trail[1:])]
+    steps = [float(np.max(np.abs(b - a))) for a, b in itertools.pairwise(trail)]
     assert len(steps) == n
     assert max(steps) <= eps0 * (1 + 1e-12)
     # ... so z moved at most n eps0, and exactly that here, along delta0

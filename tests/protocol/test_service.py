@@ -16,6 +16,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cosim_bus import PROTOCOL_VERSION, Description, Subsystem
+from cosim_bus.numerics.chebyshev import evaluate
 from cosim_bus.protocol import (
     DescribeReply,
     DescribeRequest,
@@ -28,7 +29,6 @@ from cosim_bus.protocol import (
     decode,
     encode,
 )
-from cosim_bus.numerics.chebyshev import evaluate
 from cosim_bus.runtime.service import SubsystemService
 
 RUN = "run-1"

@@ -371,7 +371,8 @@ FAILURES = {
 
 @pytest.mark.parametrize(
     ("make", "status", "step", "text", "zquery"),
-    [pytest.param(*case, zquery, id=f"{name}-{zquery}") for name, case in FAILURES.items() for zquery in ("exact", "window")],
+    [pytest.param(*case, zquery, id=f"{name}-{zquery}")
+     for name, case in FAILURES.items() for zquery in ("exact", "window")],
 )
 def test_run_time_failure_keeps_every_completed_step(make, status, step, text, zquery, tmp_path):
     summary = run_memory(make(zquery=zquery), tmp_path)
@@ -382,7 +383,7 @@ def test_run_time_failure_keeps_every_completed_step(make, status, step, text, z
     assert f"at step {step} (t = {step * 0.1:.6g} s)" in summary.message
     assert text in summary.message
     # results.csv holds t = 0 and every completed step, nothing after
-    header, rows = read_results(tmp_path / "results.csv")
+    _header, rows = read_results(tmp_path / "results.csv")
     assert len(rows) == step + 1
     assert [r[0] for r in rows] == pytest.approx([k * 0.1 for k in range(step + 1)], abs=1e-12)
     assert all(math.isfinite(v) for r in rows for v in r[1:-1])
