@@ -10,7 +10,7 @@ from __future__ import annotations
 import logging
 import math
 import os
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -389,6 +389,3 @@ def _lookup(values: Mapping[str, Any], key: str, where: str) -> Any:
     except (KeyError, TypeError):
         raise _Refused("bad_values", f"{where} returned no value for {key!r}") from None
 
-
-# Used by the transports' type hints: a handler answers payload bytes with reply bytes.
-Handler = Callable[[bytes], bytes]
