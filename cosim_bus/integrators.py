@@ -10,7 +10,7 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["euler", "heun", "rk4", "INTEGRATORS", "get_integrator"]
+__all__ = ["euler", "heun", "rk4", "INTEGRATORS", "get_integrator", "substeps"]
 
 FloatArray = NDArray[np.float64]
 Rhs = Callable[[float, FloatArray], FloatArray]
@@ -39,6 +39,14 @@ def rk4(f: Rhs, t: float, x: FloatArray, dt: float) -> FloatArray:
 
 
 INTEGRATORS: dict[str, Integrator] = {"euler": euler, "heun": heun, "rk4": rk4}
+
+
+def substeps(integrator: Integrator, f: Rhs, t: float, x: FloatArray, dt: float, n: int) -> FloatArray:
+    """x(t + dt) by ``n`` equal steps of ``integrator`` (for a model stiffer than the macro step)."""
+    h = dt / n
+    for k in range(n):
+        x = integrator(f, t + k * h, x, h)
+    return x
 
 
 def get_integrator(name: str) -> Integrator:

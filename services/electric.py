@@ -31,7 +31,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from cosim_bus import Description, Output, Subsystem
-from cosim_bus.integrators import get_integrator
+from cosim_bus.integrators import get_integrator, substeps
 
 # exp() argument above which the diode law continues linearly (keeps a wild trial input finite)
 _EXP_MAX = 40.0
@@ -65,9 +65,7 @@ class _Stepped(Subsystem):
         raise NotImplementedError
 
     def _advance(self, t: float, dt: float, u: float) -> None:
-        h = dt / self._substeps
-        for k in range(self._substeps):
-            self._x = self._integrate(lambda _t, x: self._rhs(x, u), t + k * h, self._x, h)
+        self._x = substeps(self._integrate, lambda _t, x: self._rhs(x, u), t, self._x, dt, self._substeps)
 
 
 class InductiveBranch(_Stepped):

@@ -28,7 +28,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from cosim_bus import Description, Output, Subsystem
-from cosim_bus.integrators import get_integrator
+from cosim_bus.integrators import get_integrator, substeps
 
 G = 9.81
 
@@ -53,13 +53,12 @@ class _Body(Subsystem):
         raise NotImplementedError
 
     def step(self, t: float, dt: float, u: Mapping[str, float]) -> None:
-        F, n, h = float(u["F"]), self._n, dt / self._substeps
+        F, n = float(u["F"]), self._n
 
         def rhs(tt: float, x: np.ndarray) -> np.ndarray:
             return np.concatenate([x[n:], self._accel(tt, x, F)])
 
-        for k in range(self._substeps):
-            self._x = self._integrate(rhs, t + k * h, self._x, h)
+        self._x = substeps(self._integrate, rhs, t, self._x, dt, self._substeps)
         self._t = t + dt
         self._a0 = None
 

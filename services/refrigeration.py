@@ -36,7 +36,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from cosim_bus import Description, Output, Subsystem
-from cosim_bus.integrators import get_integrator
+from cosim_bus.integrators import get_integrator, substeps
 
 R_GAS = 81.49e-3   # J/(g K): specific gas constant of R134a, 8.314 / 102.03
 H_FG = 198.0       # J/g: latent heat of vaporisation near -10 C
@@ -62,9 +62,7 @@ class _Lumped(Subsystem):
         raise NotImplementedError
 
     def _advance(self, t: float, dt: float, u: float) -> None:
-        h = dt / self._substeps
-        for k in range(self._substeps):
-            self._x = self._integrate(lambda _t, x: self._rhs(x, u), t + k * h, self._x, h)
+        self._x = substeps(self._integrate, lambda _t, x: self._rhs(x, u), t, self._x, dt, self._substeps)
 
 
 def _positive(**values: float) -> None:
