@@ -72,9 +72,9 @@ def _arg_problems(args: argparse.Namespace) -> list[str]:
     problems: list[str] = []
     for flag, attr, what in (("--run", "run", "run id"), ("--name", "name", "subsystem name")):
         value = getattr(args, attr, None)
-        if isinstance(value, str):
+        for one in [value] if isinstance(value, str) else (value if isinstance(value, list) else []):
             try:
-                keys.check_segment(value, what)
+                keys.check_segment(one, what)
             except ValueError as exc:
                 problems.append(f"{flag if args.command != 'watch' else 'RUN'}: {exc}")
     for run in getattr(args, "acl_runs", None) or ():
@@ -179,7 +179,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             say(f"cosim run {args.system}  (transport: zenoh, one process per subsystem)")
             faults = FaultPolicy(reconnect=args.reconnect, resume=args.resume_wait)
             co, summary = run_embedded(system, out, wait=args.wait, timeout=args.timeout, faults=faults,
-                                       progress=progress,
+                                       progress=progress, group_by_source=args.group_by_source,
                                        report=say, on_ready=lambda c: _prepare(c, cfg, args.quiet))
     except ConfigError as exc:
         raise ConfigError(exc.problems, source=args.system) from None
@@ -390,6 +390,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("run", help="run a system: router, one process per subsystem and the coordinator here")
     system_flags(p)
+    p.add_argument("--group-by-source", action="store_true",
+                   help="one service process per source instead of per subsystem (many identical parts)")
     p.add_argument("--transport", choices=["zenoh", "memory"], default="zenoh",
                    help="zenoh: every subsystem its own process on a local bus (default); "
                         "memory: every subsystem in this process")
@@ -404,7 +406,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("serve", help="serve a subsystem class on the bus (a supplier runs this)")
     p.add_argument("target", metavar="TARGET", help="path/to/file.py:Class or package.module:Class")
-    p.add_argument("--name", required=True, help="the subsystem's name in the system file")
+    p.add_argument("--name", required=True, action="append", metavar="NAME",
+                   help="the subsystem's name in the system file; repeat it to serve several instances of the "
+                        "class from this one process")
     p.add_argument("--run", default="default", metavar="RUN", help="run id to serve (default: default)")
     p.add_argument("--no-publish", action="store_true", help="do not publish outputs after each step")
     p.add_argument("--state-dir", metavar="DIR", help="keep checkpoints here (for a class that can save and "

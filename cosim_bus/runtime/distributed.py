@@ -13,7 +13,8 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from contextlib import ExitStack
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -50,31 +51,39 @@ def _quiet(_: str) -> None:
 SERVICE_LEASE_MS = 2000
 
 
-def serve(target: str, name: str, run_id: str, bus: BusOptions, *, publish: bool = True,
+def serve(target: str, name: str | Sequence[str], run_id: str, bus: BusOptions, *, publish: bool = True,
           report: Report = print, state_dir: Path | None = None, budget: QueryBudget | None = None) -> int:
     """Serve the class named by ``target`` as subsystem ``name`` until stopped (stop message or signal).
 
-    The service answers only run ``run_id``. With ``state_dir``, a class that can save and restore its
-    state is checkpointed there after every step, so that a restarted service can resume the run;
-    ``budget`` caps the z-queries it answers (the supplier's guard against model extraction).
+    Several names serve several instances of the class from this one process (a supplier's identical
+    parts), each with its own state, queryables and liveliness token. The service answers only run
+    ``run_id``. With ``state_dir``, a class that can save and restore its state is checkpointed there after
+    every step, so that a restarted service can resume the run; ``budget`` caps the z-queries it answers
+    (the supplier's guard against model extraction).
     """
+    names = [name] if isinstance(name, str) else list(name)
     cls = load_class(target, Path.cwd(), field="TARGET")
-    service = SubsystemService(cls, name, state_dir=state_dir, run_id=run_id, budget=budget)
+    services = [SubsystemService(cls, n, state_dir=state_dir, run_id=run_id, budget=budget) for n in names]
     if not bus.config_file:
         bus = replace(bus, extra=(("transport/link/tx/lease", SERVICE_LEASE_MS), *bus.extra))
     session = open_session(bus, report)
-    with session, ServiceHost(session, service, run_id, publish=publish) as host:
+    with session, ExitStack() as stack:
+        hosts = [stack.enter_context(ServiceHost(session, s, run_id, publish=publish)) for s in services]
+
         def on_signal(signum: int, _frame: Any) -> None:
-            host.stop()
+            for host in hosts:
+                host.stop()
 
         signal.signal(signal.SIGTERM, on_signal)
         signal.signal(signal.SIGINT, on_signal)
         limits = f"; budget: {budget.describe()}" if budget is not None and budget != QueryBudget() else ""
-        report(f"cosim serve: {name} = {target} on run {run_id!r} ({bus.describe()}){limits}; waiting for requests")
-        while not host.wait(0.5):
+        report(f"cosim serve: {', '.join(names)} = {target} on run {run_id!r} ({bus.describe()}){limits}; "
+               "waiting for requests")
+        while not any(host.wait(0.5 / len(hosts)) for host in hosts):
             pass
-    refused = f" ({service.refused_over_budget} refused over budget)" if limits else ""
-    report(f"cosim serve: {name} stopped after {service.served} requests{refused}")
+    for service in services:
+        refused = f" ({service.refused_over_budget} refused over budget)" if limits else ""
+        report(f"cosim serve: {service.name} stopped after {service.served} requests{refused}")
     return 0
 
 
@@ -159,13 +168,14 @@ def _absolute_target(source: str, base_dir: Path) -> str:
 
 def run_embedded(system: SystemFile, out_dir: Path, *, wait: float = 30.0, timeout: float = 2.0,
                  faults: FaultPolicy | None = None, progress: Progress | None = None, report: Report = _quiet,
-                 child_mode: str = "client",
+                 child_mode: str = "client", group_by_source: bool = False,
                  on_ready: Callable[[Coordinator], None] | None = None) -> tuple[Coordinator, RunSummary]:
     """The one-machine default: the coordinator's session is the router, each subsystem a child process.
 
     Each child runs ``cosim serve TARGET --name NAME --run RUN --connect tcp/127.0.0.1:PORT``; its output
-    goes to ``out_dir/logs/NAME.log``. Every child is stopped at the end (stop message, then SIGTERM, then
-    SIGKILL), by its PID.
+    goes to ``out_dir/logs/NAME.log``. With ``group_by_source``, the subsystems of one source share one
+    child (``--name A --name B ...``), as a supplier hosting many identical parts would run them. Every
+    child is stopped at the end (stop message, then SIGTERM, then SIGKILL), by its PID.
     """
     for s in system.config.subsystems:  # fail fast, before any process starts
         load_class(s.source, system.base_dir, field=f"subsystem.{s.name}.source")
@@ -187,22 +197,32 @@ def run_embedded(system: SystemFile, out_dir: Path, *, wait: float = 30.0, timeo
                                     stderr=subprocess.STDOUT, env=env, cwd=system.base_dir)
         children.append((name, proc, log_path))
 
+    # one child per subsystem, or per source: the child is known by its first subsystem's name
+    groups: dict[str, list[str]] = {}
+    for s in system.config.subsystems:
+        key = _absolute_target(s.source, system.base_dir) if group_by_source else s.name
+        groups.setdefault(key, []).append(s.name)
+    child_of = {name: members[0] for members in groups.values() for name in members}
+
     def restart(name: str) -> None:
+        child = child_of[name]
         for n, proc, _ in children:
-            if n == name and proc.poll() is None:
+            if n == child and proc.poll() is None:
                 proc.kill()  # hung rather than gone: make room for the new one
                 proc.wait()
-        start(name)
-        report(f"  restarted {name} (pid {children[-1][1].pid})")
+        start(child)
+        report(f"  restarted {child} (pid {children[-1][1].pid})")
 
     try:
-        for s in system.config.subsystems:
-            commands[s.name] = [
-                sys.executable, "-m", "cosim_bus.cli", "serve", _absolute_target(s.source, system.base_dir),
-                "--name", s.name, "--run", run_id, "--connect", locator, "--mode", child_mode,
-                "--state-dir", str((out_dir / "state").resolve())]
-            (logs / f"{s.name}.log").write_bytes(b"")
-            start(s.name)
+        for key, members in groups.items():
+            target = key if group_by_source else _absolute_target(system.config.subsystem(key).source,
+                                                                  system.base_dir)
+            commands[members[0]] = [sys.executable, "-m", "cosim_bus.cli", "serve", target,
+                                    *[arg for n in members for arg in ("--name", n)], "--run", run_id,
+                                    "--connect", locator, "--mode", child_mode,
+                                    "--state-dir", str((out_dir / "state").resolve())]
+            (logs / f"{members[0]}.log").write_bytes(b"")
+            start(members[0])
         report(f"  router on {locator}; started " +
                ", ".join(f"{n} (pid {p.pid})" for n, p, _ in children))
 

@@ -26,8 +26,8 @@ def test_compose_commands_parse_and_name_real_files():
             assert (ROOT / path).is_file(), path
         if args.command == "coordinate":
             system = load_system(ROOT / args.system)
-            served = {parser.parse_args(s["command"]).name for s in services.values()
-                      if s["command"][0] == "serve"}
+            served = {n for s in services.values() if s["command"][0] == "serve"
+                      for n in parser.parse_args(s["command"]).name}
             assert served == {s.name for s in system.config.subsystems}
     assert runs == {"demo"}
     dockerfile = (ROOT / "Dockerfile").read_text()

@@ -156,3 +156,19 @@ def test_watch_prints_live_status(procs: Processes, router, tmp_path):
     out, _ = watch.communicate(timeout=30)
     assert "[running] step 0/500" in out
     assert "[completed] step 500/500: completed 500 steps" in out
+
+
+def test_one_process_serves_several_subsystems(tmp_path):
+    """`cosim run --group-by-source`: the four identical branches share one `cosim serve --name ... x4`."""
+    mem = cosim("run", "examples/scale/m4.toml", "--transport", "memory", "--out", str(tmp_path / "mem"),
+                "--no-plots", "--set", "run.t_end=0.5")
+    assert mem.returncode == 0, mem.stdout + mem.stderr
+    proc = cosim("run", "examples/scale/m4.toml", "--out", str(tmp_path / "bus"), "--no-plots", "--group-by-source",
+                 "--set", "run.t_end=0.5")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    started = next(line for line in proc.stdout.splitlines() if "started" in line)
+    assert started.count("(pid") == 2  # the branches' process and the source's
+    logs = sorted(p.name for p in (tmp_path / "bus" / "logs").iterdir())
+    assert len(logs) == 2
+    np.testing.assert_allclose(results(tmp_path / "bus")[1], results(tmp_path / "mem")[1], rtol=0, atol=1e-6,
+                               equal_nan=True)
