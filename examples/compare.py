@@ -8,6 +8,7 @@ anywhere with ``python examples/<name>/accuracy.py``.
 from __future__ import annotations
 
 import importlib.util
+import inspect
 import itertools
 import math
 import sys
@@ -40,10 +41,23 @@ def load(path: Path, name: str) -> ModuleType:
     return module
 
 
-def parameters(system: Path, defaults: Mapping[str, Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
-    """Every subsystem's parameters as the file gives them, over the model's defaults (by subsystem)."""
-    cfg = load_system(system).config
-    return {s.name: {**defaults.get(s.name, {}), **s.parameters} for s in cfg.subsystems}
+def system_parameters(system: Path) -> dict[str, dict[str, Any]]:
+    """{subsystem: its parameters (the file's over the class's defaults), and 'class': the class name}."""
+    from cosim_bus.runtime.loader import load_class
+
+    out = {}
+    for s in load_system(system).config.subsystems:
+        cls = load_class(s.source, system.parent)
+        defaults = {n: p.default for n, p in inspect.signature(cls.__init__).parameters.items() if n != "self"}
+        out[s.name] = {**defaults, **s.parameters, "class": cls.__name__}
+    return out
+
+
+def radau(rhs: Callable[[float, np.ndarray], np.ndarray], t_end: float, x0: np.ndarray) -> Any:
+    """The monolithic reference: ``solve_ivp`` with Radau at RTOL/ATOL, with a dense output."""
+    from scipy.integrate import solve_ivp
+
+    return solve_ivp(rhs, (0.0, t_end), x0, method="Radau", rtol=RTOL, atol=ATOL, dense_output=True)
 
 
 def run(system: Path, overrides: Sequence[str], work_dir: Path | None = None) -> tuple[Any, dict[str, np.ndarray]]:

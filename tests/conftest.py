@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import importlib.util
+import sys
 from pathlib import Path
+from types import ModuleType
 
 import pytest
 
@@ -21,3 +24,16 @@ def paper_system(case: str, *overrides: str):
     from cosim_bus.config import load_system
 
     return load_system(PAPER / f"{case}.toml", list(overrides))
+
+
+def load_script(path: Path, name: str) -> ModuleType:
+    """Import a script of examples/ (not a package) from its path, leaving no bytecode in the repository."""
+    spec = importlib.util.spec_from_file_location(name, path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    dont_write, sys.dont_write_bytecode = sys.dont_write_bytecode, True
+    try:
+        spec.loader.exec_module(module)
+    finally:
+        sys.dont_write_bytecode = dont_write
+    return module

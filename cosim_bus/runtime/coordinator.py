@@ -484,6 +484,9 @@ class _Loop:
         self.window_growth = settings.window_growth
         self.windowed = [sp for sp in self.queried if self.window_mode and not np.any(sp.Gy)
                          and 1 <= len(sp.fd_columns) <= 8]
+        # fixed for the run: who gets a window, and who evaluates y^(q) at z_k in its step reply
+        self.windowed_names = {sp.name for sp in self.windowed}
+        self.early_names = {sp.name for sp in self.queried if not np.any(sp.Gy) and sp.name not in self.windowed_names}
         self.windows: dict[str, _Window] = {}
         self.cols = {sp.name: np.asarray(sp.fd_columns, dtype=np.intp) for sp in plan.subsystems}
         self.recent_dz: list[FloatArray] = []
@@ -595,7 +598,7 @@ class _Loop:
         targets = self.queried if only is None else only
         if not targets:
             return dTdz
-        windowed = {sp.name for sp in self.windowed} if rewindow else set()
+        windowed = self.windowed_names if rewindow else set()
         w = self._halfwidths(z) if windowed else None
         requests = {sp.name: TopRequest(run_id=self.co.run_id, state=self.state,
                                         points=self._stencil(sp, z, y, jacobian, h),
@@ -695,9 +698,8 @@ class _Loop:
         h = fd_steps(z, self.fd)
         # A: every subsystem steps with z_k held. Those whose inputs depend on z alone also evaluate y^(q)
         # at the new state for z_k (and its stencil) in the same round trip.
-        w = self._halfwidths(z)
-        windowed = {sp.name for sp in self.windowed}
-        early = {sp.name for sp in self.queried if not np.any(sp.Gy) and sp.name not in windowed}
+        windowed, early = self.windowed_names, self.early_names
+        w = self._halfwidths(z) if windowed else z  # (z as a placeholder: no window is asked for)
         requests = {}
         for sp in plan.subsystems:
             pts = self._stencil(sp, z, y, True, h) if sp.name in early else []

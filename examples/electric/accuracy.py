@@ -19,7 +19,6 @@ consistent point (the initial z in the system files is the one computed here; a 
 
 from __future__ import annotations
 
-import inspect
 import json
 import math
 import sys
@@ -28,7 +27,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 HERE = Path(__file__).resolve().parent
 
@@ -39,29 +37,6 @@ import compare  # noqa: E402  (examples/compare.py: what the accuracy scripts sh
 SCALAR, VECTOR = HERE / "scalar.toml", HERE / "vector.toml"
 JSON_PATH = HERE / "accuracy.json"
 DTS = (0.1, 0.01)
-
-
-def _defaults() -> dict[str, dict[str, Any]]:
-    """The parameters' defaults of the branch classes, by class name."""
-    from cosim_bus.runtime.loader import load_class
-
-    out = {}
-    for cls in ("InductiveBranch", "CapacitiveBranch", "CurrentSource"):
-        c = load_class(f"{HERE.parent.parent / 'services' / 'electric.py'}:{cls}")
-        out[cls] = {n: p.default for n, p in inspect.signature(c.__init__).parameters.items() if n != "self"}
-    return out
-
-
-def system_parameters(path: Path) -> dict[str, dict[str, Any]]:
-    """{subsystem: parameters (file over defaults) and 'class'} of a system file."""
-    from cosim_bus.config import load_system
-
-    defaults = _defaults()
-    out = {}
-    for s in load_system(path).config.subsystems:
-        cls = s.source.rpartition(":")[2]
-        out[s.name] = {**defaults[cls], **s.parameters, "class": cls}
-    return out
 
 
 def diode(v: float, i_s: float, v_t: float) -> float:
@@ -80,7 +55,7 @@ class ScalarReference:
     """States: (i_j, vd_j) per inductive branch; v from the index-reduced Kirchhoff law."""
 
     def __init__(self, path: Path = SCALAR) -> None:
-        params = system_parameters(path)
+        params = compare.system_parameters(path)
         self.src = next(p for p in params.values() if p["class"] == "CurrentSource")
         self.names = [n for n, p in params.items() if p["class"] == "InductiveBranch"]
         self.br = [params[n] for n in self.names]
@@ -109,8 +84,7 @@ class ScalarReference:
         return float(sum(b["i0"] for b in self.br) - source(self.src, 0.0))
 
     def solve(self, t_end: float) -> Any:
-        return solve_ivp(self.rhs, (0.0, t_end), self.x0(), method="Radau", rtol=compare.RTOL,
-                         atol=compare.ATOL, dense_output=True)
+        return compare.radau(self.rhs, t_end, self.x0())
 
     def columns(self, sol: Any):
         def at(t: np.ndarray) -> dict[str, np.ndarray]:
@@ -128,7 +102,7 @@ class VectorReference:
     """States: v (the capacitors without series resistance), v_c of each with one, i_L of each inductor."""
 
     def __init__(self, path: Path = VECTOR) -> None:
-        params = system_parameters(path)
+        params = compare.system_parameters(path)
         self.src = next(p for p in params.values() if p["class"] == "CurrentSource")
         caps = [(n, p) for n, p in params.items() if p["class"] == "CapacitiveBranch"]
         self.stiff = [(n, p) for n, p in caps if p["R_s"] == 0]
@@ -166,8 +140,7 @@ class VectorReference:
         return self.split(0.0, self.x0())[1]
 
     def solve(self, t_end: float) -> Any:
-        return solve_ivp(self.rhs, (0.0, t_end), self.x0(), method="Radau", rtol=compare.RTOL,
-                         atol=compare.ATOL, dense_output=True)
+        return compare.radau(self.rhs, t_end, self.x0())
 
     def columns(self, sol: Any):
         def at(t: np.ndarray) -> dict[str, np.ndarray]:

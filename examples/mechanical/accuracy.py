@@ -18,7 +18,6 @@ with z = 0. ``solve_ivp(method="Radau", rtol=1e-10, atol=1e-12)``.
 
 from __future__ import annotations
 
-import inspect
 import json
 import math
 import sys
@@ -27,7 +26,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 HERE = Path(__file__).resolve().parent
 
@@ -41,24 +39,11 @@ DTS = (0.01, 0.001)
 KEYS = ("A.x", "A.v", "z.grip_A", "z.grip_B", "z.grip_load")
 
 
-def system_parameters(path: Path = SYSTEM) -> dict[str, dict[str, Any]]:
-    """{subsystem: parameters (file over the class defaults) and 'class'}."""
-    from cosim_bus.config import load_system
-    from cosim_bus.runtime.loader import load_class
-
-    out = {}
-    for s in load_system(path).config.subsystems:
-        cls = load_class(s.source, path.parent)
-        defaults = {n: p.default for n, p in inspect.signature(cls.__init__).parameters.items() if n != "self"}
-        out[s.name] = {**defaults, **s.parameters, "class": cls.__name__}
-    return out
-
-
 class Reference:
     """States: positions then velocities of the inner masses of every chain, then x and v of the load."""
 
     def __init__(self, path: Path = SYSTEM) -> None:
-        params = system_parameters(path)
+        params = compare.system_parameters(path)
         self.chains = [(n, p) for n, p in params.items() if p["class"] == "SpringChain"]
         self.load_name, self.load = next((n, p) for n, p in params.items() if p["class"] == "Load")
         self.inner = [len(p["m"]) - 1 for _, p in self.chains]
@@ -97,8 +82,7 @@ class Reference:
         return np.concatenate([y[n:2 * n], acc, [y[2 * n + 1], a]])
 
     def solve(self, t_end: float) -> Any:
-        return solve_ivp(self.rhs, (0.0, t_end), np.zeros(2 * self.n + 2), method="Radau", rtol=compare.RTOL,
-                         atol=compare.ATOL, dense_output=True)
+        return compare.radau(self.rhs, t_end, np.zeros(2 * self.n + 2))
 
     def columns(self, sol: Any):
         def at(t: np.ndarray) -> dict[str, np.ndarray]:

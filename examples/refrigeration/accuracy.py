@@ -17,7 +17,6 @@ initial outlet flows of the system files (a test checks them).
 
 from __future__ import annotations
 
-import inspect
 import json
 import math
 import sys
@@ -26,7 +25,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 HERE = Path(__file__).resolve().parent
 
@@ -47,24 +45,11 @@ def t_sat(p: float) -> float:
     return 1.0 / (1.0 / T0 - (R_GAS / H_FG) * math.log(p / P0)) - KELVIN
 
 
-def system_parameters(path: Path = VECTOR) -> dict[str, dict[str, Any]]:
-    """{subsystem: parameters (file over the class defaults) and 'class'}."""
-    from cosim_bus.config import load_system
-    from cosim_bus.runtime.loader import load_class
-
-    out = {}
-    for s in load_system(path).config.subsystems:
-        cls = load_class(s.source, path.parent)
-        defaults = {n: p.default for n, p in inspect.signature(cls.__init__).parameters.items() if n != "self"}
-        out[s.name] = {**defaults, **s.parameters, "class": cls.__name__}
-    return out
-
-
 class Reference:
     """State: p, then (M_l, T_w) of each evaporator, then mdot and p_acc of the line."""
 
     def __init__(self, path: Path = VECTOR) -> None:
-        params = system_parameters(path)
+        params = compare.system_parameters(path)
         self.names = [n for n, p in params.items() if p["class"] == "Evaporator"]
         assert len(self.names) == 2
         self.ev = [params[n] for n in self.names]
@@ -112,8 +97,7 @@ class Reference:
         return m_a, m_b
 
     def solve(self, t_end: float) -> Any:
-        return solve_ivp(self.rhs, (0.0, t_end), self.x0(), method="Radau", rtol=compare.RTOL,
-                         atol=compare.ATOL, dense_output=True)
+        return compare.radau(self.rhs, t_end, self.x0())
 
     def columns(self, sol: Any):
         def at(t: np.ndarray) -> dict[str, np.ndarray]:

@@ -52,6 +52,15 @@ def start_coordinator(procs: Processes, router: str, run: str, out, *extra: str)
                         "--set", "subsystem.A.parameters.delay=0.01", *extra], "coordinator")
 
 
+def own_router(procs: Processes) -> tuple[str, subprocess.Popen]:
+    """A router this test may kill: its locator and its process."""
+    port = free_port()
+    router = f"tcp/127.0.0.1:{port}"
+    proc = procs.start(["router", "--listen", router], "router")
+    wait_port(port)
+    return router, proc
+
+
 def check_kept_rows(out, summary):
     _header, rows = read_results(out / "results.csv")
     assert len(rows) == summary["steps"] + 1 == summary["failed_step"] + 1
@@ -93,10 +102,7 @@ def test_lost_subsystem_stops_the_run_and_keeps_every_step(fault, procs: Process
 
 
 def test_router_restart_mid_run_is_ridden_out(procs: Processes, tmp_path):
-    port = free_port()
-    router = f"tcp/127.0.0.1:{port}"
-    first = procs.start(["router", "--listen", router], "router")
-    wait_port(port)
+    router, first = own_router(procs)
     start_services(procs, router, "f2")
     out = tmp_path / "out"
     co = start_coordinator(procs, router, "f2", out, "--set", "coordinator.zquery=exact")
@@ -122,10 +128,7 @@ def test_router_restart_mid_run_is_ridden_out(procs: Processes, tmp_path):
 
 
 def test_router_gone_fails_cleanly(procs: Processes, tmp_path):
-    port = free_port()
-    router = f"tcp/127.0.0.1:{port}"
-    r = procs.start(["router", "--listen", router], "router")
-    wait_port(port)
+    router, r = own_router(procs)
     start_services(procs, router, "f3")
     out = tmp_path / "out"
     co = start_coordinator(procs, router, "f3", out, "--reconnect", "2")

@@ -6,30 +6,14 @@ table of examples/paper/README.md); this module imports it and asserts the order
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
 
 import numpy as np
 import pytest
 
-from ..conftest import PAPER
+from ..conftest import PAPER, load_script
 
-
-def _load_accuracy():
-    """Import examples/paper/accuracy.py from its path (without leaving bytecode in the repository)."""
-    spec = importlib.util.spec_from_file_location("paper_accuracy", PAPER / "accuracy.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    dont_write, sys.dont_write_bytecode = sys.dont_write_bytecode, True
-    try:
-        spec.loader.exec_module(module)
-    finally:
-        sys.dont_write_bytecode = dont_write
-    return module
-
-
-acc = _load_accuracy()
+acc = load_script(PAPER / "accuracy.py", "paper_accuracy")
 FCTS = ("atan", "linear")
 
 

@@ -103,24 +103,15 @@ def test_fig9b_multirate_converges(tmp_path):
 
 
 # -- Fig. 12: fct = atan, z0 = 10, different n and eps0 ----------------------------------------------
-def test_fig12a_n_eps0_10_converges(tmp_path):
-    summary, cols = _run("fig12a", tmp_path)
+@pytest.mark.parametrize("case", ["fig12a", "fig12a_n10"])  # n eps0 = 10 as 20 x 0.5 and as 10 x 1
+def test_fig12a_n_eps0_10_converges(case, tmp_path):
+    summary, cols = _run(case, tmp_path)
     _completed(summary, cols)
     assert summary.converged
     assert 1e-4 < summary.late_max_abs_g < 1e-3
     assert summary.late_max_abs_s < 1e-12
     assert summary.final_z["z"] == pytest.approx(-0.077393, abs=1e-5)
     # the first step moves z by the whole n eps0 = 10 (every iteration saturated)
-    assert cols["z.z"][1] == pytest.approx(0.0, abs=1e-12)
-
-
-def test_fig12a_n10_converges(tmp_path):
-    summary, cols = _run("fig12a_n10", tmp_path)
-    _completed(summary, cols)
-    assert summary.converged
-    assert 1e-4 < summary.late_max_abs_g < 1e-3
-    assert summary.late_max_abs_s < 1e-12
-    assert summary.final_z["z"] == pytest.approx(-0.077393, abs=1e-5)
     assert cols["z.z"][1] == pytest.approx(0.0, abs=1e-12)
 
 
