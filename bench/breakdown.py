@@ -35,20 +35,26 @@ def main() -> None:
     waits: list[float] = []
     between: list[float] = []
     last = [0.0]
+    send, collect = zb.ZenohTransport.send, zb.ZenohTransport.collect
 
-    def timed_exchange(self: zb.ZenohTransport, phase: str, requests: dict[str, bytes]) -> dict[str, bytes]:
+    def timed_send(self: zb.ZenohTransport, phase: str, requests: dict[str, bytes]) -> object:
         t0 = time.perf_counter()
         if last[0]:
             between.append(t0 - last[0])
-        pending = {n: self._queriers[(n, phase)].get(payload=d) for n, d in requests.items()}
+        handle = send(self, phase, requests)  # type: ignore[arg-type]
+        sends.append(time.perf_counter() - t0)
+        last[1:] = [time.perf_counter()]
+        return handle
+
+    def timed_collect(self: zb.ZenohTransport, handle: object) -> dict[str, bytes]:
         t1 = time.perf_counter()
-        out = {n: r.ok.payload.to_bytes() for n, h in pending.items() for r in h if r.ok is not None}
+        out = collect(self, handle)  # type: ignore[arg-type]
         last[0] = t2 = time.perf_counter()
-        sends.append(t1 - t0)
         waits.append(t2 - t1)
         return out
 
-    zb.ZenohTransport.exchange = timed_exchange  # type: ignore[method-assign]
+    zb.ZenohTransport.send = timed_send  # type: ignore[method-assign]
+    zb.ZenohTransport.collect = timed_collect  # type: ignore[method-assign]
     system = load_system(ROOT / "examples" / "paper" / f"{args.case}.toml",
                          [f"run.t_end={args.steps * 0.1}", f"coordinator.zquery={args.zquery}"])
     locator = f"tcp/127.0.0.1:{free_port()}"
@@ -64,9 +70,9 @@ def main() -> None:
     print(f"$ python bench/breakdown.py --case {args.case} --steps {args.steps} --zquery {args.zquery}")
     print(f"{summary.steps} steps, {1e6 * summary.loop_s / summary.steps:.0f} µs/step, "
           f"{summary.round_trips / summary.steps:.2f} round trips/step")
-    print(f"  coordinator's own work between exchanges  {med(between):6.0f} µs")
-    print(f"  sending the requests (2 Querier.get)       {med(sends):6.0f} µs")
-    print(f"  waiting for both replies                   {med(waits):6.0f} µs")
+    print(f"  coordinator: from the replies to the next requests   {med(between):6.0f} µs")
+    print(f"  sending the requests (2 Querier.get)                 {med(sends):6.0f} µs")
+    print(f"  collecting both replies (own bookkeeping overlapped) {med(waits):6.0f} µs")
     for p in procs:
         out, _ = p.communicate(timeout=30)
         print("  " + out.strip())

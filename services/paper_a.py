@@ -60,8 +60,8 @@ class SubsystemA(Subsystem):
         return {"y": [float(self._x[0]), float(self._x[1])]}
 
     def top(self, u: Mapping[str, float]) -> dict[str, float]:
-        x1, x2, x3 = self._x
-        return {"y": float(-x1 - x2 - x3 + self._fct(u["u"]))}
+        x1, x2, x3 = self._x.tolist()  # floats: top is called many times per step
+        return {"y": -x1 - x2 - x3 + self._fct(u["u"])}
 
     def top_jacobian(self, u: Mapping[str, float]) -> dict[str, dict[str, float]]:
         return {"y": {"u": float(self._dfct(u["u"]))}}

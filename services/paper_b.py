@@ -46,8 +46,8 @@ class SubsystemB(Subsystem):
         return {"y": [float(self._x[0]), float(self._x[1])]}
 
     def top(self, u: Mapping[str, float]) -> dict[str, float]:
-        x1, x2, x3 = self._x
-        return {"y": float(-x1 - 2.0 * x2 - x3 + u["u"])}
+        x1, x2, x3 = self._x.tolist()  # floats: top is called many times per step
+        return {"y": -x1 - 2.0 * x2 - x3 + float(u["u"])}
 
     def top_jacobian(self, u: Mapping[str, float]) -> dict[str, dict[str, float]]:
         return {"y": {"u": 1.0}}

@@ -4,7 +4,14 @@ No I/O, no transport, no configuration parsing: a test checks that importing thi
 zenoh, msgpack or pydantic.
 """
 
-from .control import UpdateResult, fd_steps, multirate_update, newton_direction, saturate
+from .control import (
+    UpdateResult,
+    fd_steps,
+    multirate_update,
+    multirate_update_scalar,
+    newton_direction,
+    saturate,
+)
 from .sliding import ConstraintMaps, build_constraint_maps, dae_index, derivative_offsets, sliding_weights
 
 __all__ = [
@@ -15,6 +22,7 @@ __all__ = [
     "derivative_offsets",
     "fd_steps",
     "multirate_update",
+    "multirate_update_scalar",
     "newton_direction",
     "saturate",
     "sliding_weights",

@@ -8,14 +8,15 @@ sample. The coordinator evaluates the series and its gradient at trial points lo
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["nodes", "coefficients", "evaluate", "tail_error", "ChebFit", "fit_adaptive"]
+__all__ = ["nodes", "coefficients", "evaluate", "evaluate_scalar", "tail_error", "ChebFit", "fit_adaptive",
+           "next_start_degree"]
 
 FloatArray = NDArray[np.float64]
 
@@ -97,6 +98,22 @@ def evaluate(coeffs: FloatArray, theta: FloatArray) -> tuple[FloatArray, FloatAr
     return value, grad
 
 
+def evaluate_scalar(coeffs: Sequence[float], theta: float) -> tuple[float, float]:
+    """Value and derivative of one series sum_k c_k T_k(theta), on Python floats (Clenshaw's recurrence).
+
+    The per-iteration form of :func:`evaluate` for one input and one output: the derivative is the
+    series sum_k k c_k U_(k-1)(theta), summed by the same recurrence.
+    """
+    x2 = 2.0 * theta
+    b1 = b2 = 0.0  # value: b_k = c_k + 2 theta b_(k+1) - b_(k+2)
+    e1 = e2 = 0.0  # derivative: e_k = (k + 1) c_(k+1) + 2 theta e_(k+1) - e_(k+2)
+    for k in range(len(coeffs) - 1, 0, -1):
+        c = coeffs[k]
+        b1, b2 = c + x2 * b1 - b2, b1
+        e1, e2 = k * c + x2 * e1 - e2, e1
+    return coeffs[0] + theta * b1 - b2, e1
+
+
 def _tail_start(d: int) -> int:
     """First degree of the tail: the last quarter of the degrees, and at least two (both parities)."""
     return d + 1 - max(2, (d + 3) // 4)
@@ -132,8 +149,12 @@ class ChebFit:
     samples: int
 
 
+#: The degree a fit starts at when nothing better is known.
+_START = 4
+
+
 def fit_adaptive(f: Callable[[FloatArray], FloatArray], p: int, n_out: int, tol: float,
-                 max_samples: int, start_degree: int = 4) -> ChebFit:
+                 max_samples: int, start_degree: int = _START) -> ChebFit:
     """Fit f over [-1, 1]^p, doubling the degree from ``start_degree`` until converged.
 
     Parameters
@@ -186,10 +207,11 @@ def _fit_1d(f: Callable[[FloatArray], FloatArray], n_out: int, tol: float, max_s
     samples = d + 1
     while True:
         c = vals.T @ _dct_matrix(d).T  # (n_out, d + 1)
-        err = 2.0 * np.max(np.abs(c[:, _tail_start(d):]), axis=1) if d >= 2 else np.zeros(n_out)
-        scale = np.maximum(1.0, np.max(np.abs(vals), axis=0))
+        # (array methods, not np.max & co.: this runs on every step of every windowed subsystem)
+        err = 2.0 * np.abs(c[:, _tail_start(d):]).max(axis=1) if d >= 2 else np.zeros(n_out)
+        scale = np.abs(vals).max(axis=0)
         finite = bool(np.isfinite(c).all())
-        ok = finite and bool((err <= tol * scale).all())
+        ok = finite and bool((err <= tol * np.maximum(scale, 1.0)).all())
         if ok or not finite or 2 * d + 1 > max_samples:
             return ChebFit(coeffs=c, degree=d, error=err, converged=ok, samples=samples)
         fresh = np.asarray(f(nodes(2 * d)[1::2, None]), dtype=float).reshape(d, n_out)
@@ -197,3 +219,20 @@ def _fit_1d(f: Callable[[FloatArray], FloatArray], n_out: int, tol: float, max_s
         merged[0::2] = vals
         merged[1::2] = fresh
         vals, d, samples = merged, 2 * d, samples + d
+
+
+def next_start_degree(coeffs: FloatArray, tol: float) -> int:
+    """Where the next fit of a slowly changing y^(q) should start doubling: the degree this fit needed,
+    or half of it when every coefficient above the half is below ``tol`` (relative to max(1, |c_0|)); never
+    below the usual start of 4.
+
+    Starting at the degree that sufficed last time fits a smooth function in one round of samples
+    instead of log2(d / 4) + 1 rounds; halving lets the degree come down again when y^(q) gets simpler.
+    """
+    d = coeffs.shape[1] - 1
+    if d <= _START:
+        return _START
+    grid = np.indices(coeffs.shape[1:]).max(axis=0) if coeffs.ndim > 2 else np.arange(d + 1)
+    upper = np.abs(coeffs[:, grid > d // 2])
+    scale = max(1.0, float(np.abs(coeffs.reshape(coeffs.shape[0], -1)[:, 0]).max()))
+    return max(_START, d // 2) if float(upper.max()) <= tol * scale else d

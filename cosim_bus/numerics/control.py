@@ -24,6 +24,8 @@ __all__ = [
     "UpdateResult",
     "Oracle",
     "multirate_update",
+    "ScalarOracle",
+    "multirate_update_scalar",
     "StepRecord",
     "growing",
     "diagnose",
@@ -157,6 +159,63 @@ def multirate_update(
             J = J_next
             j_min = min(j_min, _smallest_singular(J))
     return UpdateResult(z=z, s=s, remnant=remnant, evaluations=evaluations, saturated=saturated, jacobian=j_min)
+
+
+#: The scalar form of :data:`Oracle` (p = 1): ``oracle(z, jacobian) -> (s, J or None)`` on floats.
+ScalarOracle = Callable[[float, bool], tuple[float, float | None]]
+
+
+def _scalar_direction(j: float, s: float) -> float:
+    """-s / j, with the checks of :func:`newton_direction` for a 1 x 1 Jacobian."""
+    if not math.isfinite(j):
+        raise SingularJacobianError(f"the Jacobian ds/dz is not finite: {j}")
+    if abs(j) < _TINY:
+        raise SingularJacobianError(f"the Jacobian ds/dz is zero ({j:g})")
+    return -s / j
+
+
+def multirate_update_scalar(
+    z: float,
+    s: float,
+    J: float,
+    oracle: ScalarOracle,
+    n: int,
+    eps0: float,
+    s_limit: float = math.inf,
+) -> UpdateResult:
+    """:func:`multirate_update` for one boundary variable, on Python floats.
+
+    The same iterations, the same floating-point operations in the same order and the same errors as the
+    array form with p = 1, without the cost of numpy calls on arrays of one element (the fast loop of
+    a scalar junction runs n times per macro step).
+    """
+    remnant = 0.0
+    evaluations = saturated = 0
+    j_min = abs(J)
+    for i in range(n):
+        delta0 = _scalar_direction(J, s)
+        size = abs(delta0)
+        delta = delta0 if size <= eps0 else delta0 * (eps0 / size)
+        if size > eps0:
+            saturated += 1
+        if abs(delta) <= _NOOP * max(1.0, abs(z)):
+            break  # z would not change beyond round-off: the remaining iterations are no-ops
+        z_next = z + delta
+        s_next, J_next = oracle(z_next, i < n - 1)
+        evaluations += 1
+        peak = abs(s_next)
+        if not (math.isfinite(peak) and math.isfinite(z_next)):
+            raise DivergenceError(f"s or z became non-finite in fast iteration {i + 1} (z = {[z_next]})")
+        if peak > s_limit:
+            raise DivergenceError(f"|s| = {peak:.3g} passed the bound {s_limit:g} in fast iteration {i + 1}")
+        R = s_next - s - J * delta
+        remnant = max(remnant, abs(_scalar_direction(J, -R)))
+        z, s = z_next, s_next
+        if J_next is not None:
+            J = J_next
+            j_min = min(j_min, abs(J))
+    return UpdateResult(z=np.array([z]), s=np.array([s]), remnant=remnant, evaluations=evaluations,
+                        saturated=saturated, jacobian=j_min)
 
 
 def _smallest_singular(J: FloatArray) -> float:

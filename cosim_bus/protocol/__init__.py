@@ -1,6 +1,6 @@
 """The wire protocol: pydantic messages and the msgpack codec (no I/O)."""
 
-from .codec import decode, encode
+from .codec import decode, encode, pack
 from .messages import (
     Capabilities,
     DescribeReply,
@@ -35,4 +35,5 @@ __all__ = [
     "WindowSpec",
     "decode",
     "encode",
+    "pack",
 ]

@@ -8,15 +8,17 @@ saying what was wrong.
 
 from __future__ import annotations
 
+from functools import cache
 from typing import Any, get_args
 
 import msgpack
 from pydantic import BaseModel, TypeAdapter, ValidationError
+from pydantic_core import PydanticUndefined
 
 from ..errors import ProtocolError
 from .messages import Message
 
-__all__ = ["encode", "decode", "MAX_MESSAGE_BYTES"]
+__all__ = ["encode", "pack", "decode", "MAX_MESSAGE_BYTES"]
 
 #: Larger payloads are refused before unpacking.
 MAX_MESSAGE_BYTES = 16 * 1024 * 1024
@@ -29,6 +31,34 @@ _KINDS: tuple[str, ...] = tuple(m.model_fields["kind"].default for m in get_args
 def encode(message: BaseModel) -> bytes:
     """Encode a message to msgpack bytes."""
     return msgpack.packb(message.model_dump(mode="python"), use_bin_type=True)
+
+
+@cache
+def _layout(model: type[BaseModel]) -> tuple[tuple[str, Any, Any], ...]:
+    """(name, default, default factory) of each field of ``model``, in the order ``model_dump`` gives them."""
+    return tuple((name, f.default, f.default_factory) for name, f in model.model_fields.items())
+
+
+def pack(model: type[BaseModel], **fields: Any) -> bytes:
+    """The bytes of ``encode(model(**fields))`` without building the model: for the messages of every step.
+
+    The caller vouches that the fields are valid (the receiver validates them anyway); nested models are
+    given as dicts with every field, in their own field order; numbers as Python ints and floats. A test
+    checks that the bytes equal those of :func:`encode`.
+    """
+    out = {}
+    for name, default, factory in _layout(model):
+        if name in fields:
+            out[name] = fields.pop(name)
+        elif default is not PydanticUndefined:
+            out[name] = default
+        elif factory is not None:
+            out[name] = factory()
+        else:
+            raise TypeError(f"{model.__name__}: missing field {name!r}")
+    if fields:
+        raise TypeError(f"{model.__name__}: unknown fields {', '.join(fields)}")
+    return msgpack.packb(out, use_bin_type=True)
 
 
 def decode(data: bytes | bytearray | memoryview) -> Any:

@@ -119,13 +119,18 @@ class DescribeReply(_Message):
 
 
 class WindowSpec(BaseModel):
-    """Ask for y^(q) over a window of inputs: u(theta) = center + theta @ axes, theta in [-1, 1]^p."""
+    """Ask for y^(q) over a window of inputs: u(theta) = center + theta @ axes, theta in [-1, 1]^p.
+
+    ``degree`` is where the fit's doubling of the degree starts (the coordinator passes the degree the last
+    fit needed, so that a smooth y^(q) is fitted in one round of samples).
+    """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
     center: Annotated[Vector, Field(max_length=MAX_PORTS)]
     axes: Annotated[Matrix, Field(min_length=1, max_length=8)]
     tol: Annotated[float, Field(gt=0, lt=1)]
     max_samples: Annotated[int, Field(ge=2, le=MAX_POINTS)]
+    degree: Annotated[int, Field(ge=1, le=MAX_POINTS)] = 4
 
 
 class WindowFit(BaseModel):

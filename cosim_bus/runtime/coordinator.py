@@ -7,6 +7,7 @@ at the trial inputs it asks for.
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import time
@@ -33,7 +34,7 @@ from ..errors import (
     SubsystemUnavailable,
     TransportError,
 )
-from ..numerics import chebyshev, fd_steps, multirate_update
+from ..numerics import chebyshev, fd_steps, multirate_update, multirate_update_scalar
 from ..numerics.control import StepRecord, diagnose, growing
 from ..protocol import (
     DescribeReply,
@@ -45,9 +46,9 @@ from ..protocol import (
     TopReply,
     TopRequest,
     WindowFit,
-    WindowSpec,
     decode,
     encode,
+    pack,
 )
 from ..transport.base import Phase, Transport
 from .plan import Plan, SubsystemPlan, compile_plan
@@ -131,8 +132,11 @@ class Coordinator:
         self.restart: Callable[[str], None] | None = None
 
     # -- messaging -----------------------------------------------------------------------------------
-    def _exchange(self, phase: Phase, requests: Mapping[str, Any], step: int | None) -> dict[str, Any]:
-        """Send messages to subsystems in parallel and return every reply, decoded.
+    def _exchange(self, phase: Phase, requests: Mapping[str, Any], step: int | None, sent: Any = None
+                  ) -> dict[str, Any]:
+        """Send messages (or their bytes) to subsystems in parallel and return every reply, decoded.
+
+        ``sent`` is the transport's handle when the requests went out already (:meth:`_Loop.send`).
 
         Error replies become :class:`SubsystemError`. A reply for another run or step is discarded with a
         warning and the request sent again (a service answers a repeated step from its cache, so it never
@@ -145,9 +149,14 @@ class Coordinator:
         attempt, outage = 0, None
         policy = self.faults
         while True:
-            sent = time.monotonic()
+            t_sent = time.monotonic()
             try:
-                raw = self.transport.exchange(phase, {n: encode(m) for n, m in pending.items()})
+                if sent is not None:  # the first attempt went out already; any retry is sent anew
+                    handle, sent = sent, None
+                    raw = self.transport.collect(handle)
+                else:
+                    raw = self.transport.exchange(phase, {n: m if isinstance(m, bytes) else encode(m)
+                                                          for n, m in pending.items()})
                 silent: dict[str, str] = {}
             except SubsystemUnavailable as exc:
                 if not exc.missing:
@@ -186,12 +195,12 @@ class Coordinator:
             time.sleep(policy.backoff * 2 ** min(attempt, 6))
             gone = [n for n in pending if not self._alive(n)]
             if gone and (attempt >= 2 or outage is None):
-                waited = time.monotonic() - sent
+                waited = time.monotonic() - t_sent
                 # a lost router takes every token with it, and the session may not know it yet
                 time.sleep(policy.grace)
                 if not self._connected():
                     continue
-                if all(self._resume(n, pending[n], phase, step) for n in gone):
+                if all(self._resume(n, phase, step) for n in gone):
                     attempt = 0
                     continue
                 raise SubsystemUnavailable(
@@ -213,20 +222,21 @@ class Coordinator:
         if isinstance(msg, ErrorReply):
             raise SubsystemError(f"subsystem {name} refused the {phase} request: {msg.message}",
                                  subsystem=name, step=step, code=msg.code)
-        got = getattr(msg, "step", getattr(msg, "state", None))
+        got = msg.step if hasattr(msg, "step") else getattr(msg, "state", None)
         if msg.run_id != self.run_id or (step is not None and got is not None and got != step):
             log.warning("discarded a %s reply of subsystem %s for run %r step %s (expected run %r step %s)",
                         phase, name, msg.run_id, got, self.run_id, step)
             return None
         return msg
 
-    def _resume(self, name: str, request: Any, phase: str, step: int | None) -> bool:
+    def _resume(self, name: str, phase: str, step: int | None) -> bool:
         """Bring back a lost subsystem that keeps checkpoints: wait for it (restart it if we started it),
-        describe it again and restore the state the pending request expects. False if it cannot be."""
+        describe it again and restore the state the pending request expects (``step``: a step request for
+        step k and a z-query at state k both expect state k). False if it cannot be."""
         desc = self.descriptions.get(name)
         if desc is None or not desc.capabilities.checkpoints or self.faults.resume <= 0:
             return False
-        state = request.step if isinstance(request, StepRequest) else getattr(request, "state", None)
+        state = step if phase in ("step", "top") else None
         if state is None:
             return False
         t0 = time.monotonic()
@@ -348,16 +358,22 @@ class Coordinator:
             if monitor is not None:
                 monitor.row(row)
             stats.add(0.0, loop.s, loop.g)
-            for k in range(N):
-                t_next = (k + 1) * cfg.dt
-                z, remnant = loop.step(k, z)
-                row = [t_next, *z.tolist(), *loop.s.tolist(), *loop.g.tolist(), *loop.y.tolist(), remnant]
-                writer.write(row)
-                stats.add(t_next, loop.s, loop.g)
-                if monitor is not None:
-                    monitor.row(row)
-                if progress is not None:
-                    progress(k + 1, N)
+            sent = loop.send(0, z) if N else None
+            for step in range(N):
+                z, remnant = loop.complete(step, z, sent)
+                row = [(step + 1) * cfg.dt, *z.tolist(), *loop.s.tolist(), *loop.g.tolist(), *loop.y.tolist(),
+                       remnant]
+                try:
+                    if step + 1 < N:
+                        k = step + 1
+                        sent = loop.send(k, z)  # the subsystems work on the next step ...
+                finally:  # ... while this one is written down (and it is, even if the sending failed)
+                    writer.write(row)
+                    stats.add(row[0], loop.s, loop.g)
+                    if monitor is not None:
+                        monitor.row(row)
+                    if progress is not None:
+                        progress(step + 1, N)
             k = N
             message = f"completed {N} steps"
             if self.interruptions:
@@ -436,20 +452,34 @@ class _Stats:
         self.late_g = self.late_s = math.nan
 
     def add(self, t: float, s: FloatArray, g: FloatArray) -> None:
-        sg, ss = float(np.max(np.abs(g))), float(np.max(np.abs(s)))
+        sg, ss = float(np.abs(g).max()), float(np.abs(s).max())
         self.max_g, self.max_s = max(self.max_g, sg), max(self.max_s, ss)
         if t >= self.t_late - 1e-12:
             self.late_g = sg if math.isnan(self.late_g) else max(self.late_g, sg)
             self.late_s = ss if math.isnan(self.late_s) else max(self.late_s, ss)
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class _Window:
     """A subsystem's y^(q) over z in center +- half (its boundary columns), as Chebyshev coefficients."""
 
     coeffs: FloatArray  # (n_out, d + 1, ...)
     center: FloatArray
     half: FloatArray
+    # one boundary variable: the same window on Python floats (one coefficient list per output)
+    series: tuple[list[float], ...] = ()
+    c0: float = 0.0
+    h0: float = 1.0
+
+
+@dataclass(slots=True)
+class _Sent:
+    """The step requests of one step, as sent, and the transport's handle for their replies."""
+
+    requests: dict[str, bytes]
+    h: FloatArray  # the finite-difference steps at z_k
+    w: FloatArray  # the window half-widths at z_k
+    handle: Any  # None: not sent yet (a transport without send/collect)
 
 
 class _Loop:
@@ -470,6 +500,7 @@ class _Loop:
         self.y = np.zeros(m)
         self.state = 0
         self.queried = [sp for sp in plan.subsystems if sp.queried]
+        self.unlinked = {sp.name for sp in plan.subsystems if not np.any(sp.Gy)}  # inputs from z alone
         # outputs whose value is the top value (order 0) rather than the first derivative entry
         self.zero_order = plan.orders == 0
         off = np.concatenate([[0], np.cumsum(plan.orders)])[:-1]
@@ -488,9 +519,18 @@ class _Loop:
         self.windowed_names = {sp.name for sp in self.windowed}
         self.early_names = {sp.name for sp in self.queried if not np.any(sp.Gy) and sp.name not in self.windowed_names}
         self.windows: dict[str, _Window] = {}
+        self.degree: dict[str, int] = {}  # where each subsystem's next window fit starts
+        # one boundary variable and every queried subsystem windowed: the fast loop runs on Python floats
+        self.scalar = len(plan.boundary) == 1 and bool(self.windowed) and len(self.windowed) == len(self.queried)
+        self.sz = float(self.maps.Sz[0, 0]) if self.scalar else 0.0
+        self.scalar_terms = [(sp, self.maps.St[0, sp.out_slice].tolist()) for sp in self.windowed] \
+            if self.scalar else []
+        self.scalar_last: list[tuple[slice, list[float], list[float]]] = []  # T and dT/dz at the last trial z
+        self.scalar_grad: list[tuple[slice, list[float], list[float]]] = []  # ... at the last one with dT/dz
         self.cols = {sp.name: np.asarray(sp.fd_columns, dtype=np.intp) for sp in plan.subsystems}
         self.recent_dz: list[FloatArray] = []
         self.cap = np.full(len(plan.boundary), self.n * self.eps0)  # widest window that fitted lately
+        self.narrowed = False  # whether some cap is below n * eps0
         self.fallbacks = 0
         self.last_dTdz: FloatArray | None = None
         self.history: list[StepRecord] = []
@@ -504,6 +544,8 @@ class _Loop:
         return np.where(self.zero_order, self.T, y)
 
     def _inputs(self, sp: SubsystemPlan, z: FloatArray, y: FloatArray) -> FloatArray:
+        if sp.name in self.unlinked:
+            return sp.offset + sp.Gz @ z
         return sp.offset + sp.Gz @ z + sp.Gy @ y
 
     def _check_finite(self, values: FloatArray, sp: SubsystemPlan, what: str, step: int) -> None:
@@ -600,10 +642,10 @@ class _Loop:
             return dTdz
         windowed = self.windowed_names if rewindow else set()
         w = self._halfwidths(z) if windowed else None
-        requests = {sp.name: TopRequest(run_id=self.co.run_id, state=self.state,
-                                        points=self._stencil(sp, z, y, jacobian, h),
-                                        jacobian=jacobian and sp.analytic,
-                                        window=self._window_spec(sp, z, y, w) if sp.name in windowed else None)
+        requests = {sp.name: pack(TopRequest, run_id=self.co.run_id, state=self.state,
+                                  points=self._stencil(sp, z, y, jacobian, h), jacobian=jacobian and sp.analytic,
+                                  window=self._window_spec(sp, self._inputs(sp, z, y), w)
+                                  if sp.name in windowed else None)
                     for sp in targets}
         replies = self.co._exchange("top", requests, self.state)
         for sp in targets:
@@ -620,15 +662,16 @@ class _Loop:
         reach = np.full(len(z), self.n * self.eps0)
         w = reach
         if self.recent_dz:
-            moved = np.max(np.abs(np.array(self.recent_dz)), axis=0)
+            moved = functools.reduce(np.maximum, self.recent_dz)  # |z_(j+1) - z_j| of the last steps
             floor = 1e-6 * np.maximum(1.0, np.abs(z))
             w = np.minimum(reach, np.maximum(self.window_growth * moved, floor))
-        return np.minimum(w, self.cap)
+        return np.minimum(w, self.cap) if self.narrowed else w
 
-    def _window_spec(self, sp: SubsystemPlan, z: FloatArray, y: FloatArray, w: FloatArray) -> WindowSpec:
+    def _window_spec(self, sp: SubsystemPlan, u: FloatArray, w: FloatArray) -> dict[str, Any]:
+        """The fields of a :class:`WindowSpec` around inputs ``u`` with half-widths ``w`` (for ``pack``)."""
         axes = [(sp.Gz[:, col] * w[col]).tolist() for col in sp.fd_columns]
-        return WindowSpec(center=self._inputs(sp, z, y).tolist(), axes=axes, tol=self.window_tol,
-                          max_samples=self.window_samples)
+        return {"center": u.tolist(), "axes": axes, "tol": self.window_tol, "max_samples": self.window_samples,
+                "degree": self.degree.get(sp.name, 4)}
 
     def _take_window(self, sp: SubsystemPlan, fit: WindowFit | None, z: FloatArray, w: FloatArray,
                      step: int) -> bool:
@@ -638,16 +681,68 @@ class _Loop:
         if fit is None or not fit.converged:
             # too wide for the sample budget (or a pole inside): narrower windows from now on
             self.cap[cols] = np.minimum(self.cap[cols], w[cols] / 2)
+            self.narrowed = True
             return False
-        self.cap[cols] = np.minimum(self.n * self.eps0, 2.0 * self.cap[cols])
+        if self.narrowed:  # a converged fit: let the windows widen again, up to the reachable n * eps0
+            self.cap[cols] = np.minimum(self.n * self.eps0, 2.0 * self.cap[cols])
+            self.narrowed = bool((self.cap < self.n * self.eps0).any())
         shape = (len(sp.outputs), *((fit.degree + 1,) * len(cols)))
-        coeffs = np.asarray(fit.coefficients, dtype=float)
-        if coeffs.size != int(np.prod(shape)):
-            raise SubsystemError(f"subsystem {sp.name} returned {coeffs.size} window coefficients, expected "
-                                 f"{int(np.prod(shape))}", subsystem=sp.name, step=step, code="bad_size")
-        self._check_finite(coeffs, sp, "the window series of y^(q)", step)
-        self.windows[sp.name] = _Window(coeffs.reshape(shape), z[cols], w[cols])
+        values = fit.coefficients
+        if len(values) != math.prod(shape):
+            raise SubsystemError(f"subsystem {sp.name} returned {len(values)} window coefficients, expected "
+                                 f"{math.prod(shape)}", subsystem=sp.name, step=step, code="bad_size")
+        coeffs = np.asarray(values, dtype=float)
+        if not all(map(math.isfinite, values)):
+            self._check_finite(coeffs, sp, "the window series of y^(q)", step)
+        coeffs = coeffs.reshape(shape)
+        self.degree[sp.name] = chebyshev.next_start_degree(coeffs, self.window_tol)
+        if len(cols) == 1:
+            self.windows[sp.name] = _Window(coeffs, z[cols], w[cols], tuple(coeffs.tolist()), float(z[cols[0]]),
+                                            float(w[cols[0]]))
+        else:
+            self.windows[sp.name] = _Window(coeffs, z[cols], w[cols])
         return True
+
+    def _scalar_s(self, zeta: float, s_free: float) -> tuple[float, float] | None:
+        """s and J = ds/dz at z = zeta from the windows (one boundary variable), on floats; None if zeta lies
+        outside a window. The top values at zeta are kept in ``scalar_last`` (T is set from them by
+        :meth:`_commit_scalar`, once, after the fast loop)."""
+        s, J = s_free + self.sz * zeta, self.sz
+        last = []
+        for sp, weights in self.scalar_terms:
+            win = self.windows.get(sp.name)
+            if win is None:
+                return None
+            theta = (zeta - win.c0) / win.h0
+            if abs(theta) > 1.0 + 1e-12:
+                return None
+            theta = min(1.0, max(-1.0, theta))
+            values, slopes = [], []
+            for weight, series in zip(weights, win.series):
+                value, slope = chebyshev.evaluate_scalar(series, theta)
+                if abs(slope) <= _GRAD_NOISE * max(1.0, abs(value)):
+                    slope = 0.0  # round-off of the series: y^(q) does not depend on z (see _from_window)
+                slope /= win.h0
+                s += weight * value
+                J += weight * slope
+                values.append(value)
+                slopes.append(slope)
+            last.append((sp.out_slice, values, slopes))
+        self.scalar_last = last
+        return s, J
+
+    def _commit_scalar(self) -> None:
+        """Set T to the top values of the last :meth:`_scalar_s`."""
+        for sl, values, _ in self.scalar_last:
+            self.T[sl] = values
+        self.scalar_last = []
+
+    def _scalar_dTdz(self) -> FloatArray:
+        """dT/dz (m, 1) of the last evaluation (for naming the culprits of a singular J)."""
+        dTdz = np.zeros((len(self.T), 1))
+        for sl, _, slopes in self.scalar_grad:
+            dTdz[sl, 0] = slopes
+        return dTdz
 
     def _from_window(self, sp: SubsystemPlan, z: FloatArray, dTdz: FloatArray | None) -> bool:
         """T (and dT/dz) of ``sp`` at z from its window; False if z lies outside it."""
@@ -693,21 +788,35 @@ class _Loop:
 
     def step(self, k: int, z: FloatArray) -> tuple[FloatArray, float]:
         """Macro step k -> k+1 (Table 1, points A and B). Returns z_{k+1} and the step's remnant."""
-        co, plan = self.co, self.plan
+        return self.complete(k, z, self.send(k, z))
+
+    def send(self, k: int, z: FloatArray) -> _Sent:
+        """Point A of step k: send every subsystem its step request with z_k held, and return at once.
+
+        Those whose inputs depend on z alone also evaluate y^(q) at the new state for z_k (and its stencil)
+        in the same round trip, or fit a window around it.
+        """
         y = self.y
         h = fd_steps(z, self.fd)
-        # A: every subsystem steps with z_k held. Those whose inputs depend on z alone also evaluate y^(q)
-        # at the new state for z_k (and its stencil) in the same round trip.
         windowed, early = self.windowed_names, self.early_names
         w = self._halfwidths(z) if windowed else z  # (z as a placeholder: no window is asked for)
         requests = {}
-        for sp in plan.subsystems:
+        t = k * self.dt
+        for sp in self.plan.subsystems:
+            u = self._inputs(sp, z, y)
             pts = self._stencil(sp, z, y, True, h) if sp.name in early else []
-            spec = self._window_spec(sp, z, y, w) if sp.name in windowed else None
-            requests[sp.name] = StepRequest(run_id=co.run_id, step=k, t=k * self.dt, dt=self.dt,
-                                            inputs=self._inputs(sp, z, y).tolist(), points=pts,
-                                            jacobian=bool(pts) and sp.analytic, window=spec)
-        replies = co._exchange("step", requests, k)
+            requests[sp.name] = pack(StepRequest, run_id=self.co.run_id, step=k, t=t, dt=self.dt, inputs=u.tolist(),
+                                     points=pts, jacobian=bool(pts) and sp.analytic,
+                                     window=self._window_spec(sp, u, w) if sp.name in windowed else None)
+        send = getattr(self.co.transport, "send", None)
+        return _Sent(requests, h, w, send("step", requests) if send is not None else None)
+
+    def complete(self, k: int, z: FloatArray, sent: _Sent) -> tuple[FloatArray, float]:
+        """Collect the replies of step k, then point B: n fast iterations. Returns z_{k+1} and the remnant."""
+        co, plan = self.co, self.plan
+        h, w = sent.h, sent.w
+        windowed, early = self.windowed_names, self.early_names
+        replies = co._exchange("step", sent.requests, k, sent=sent.handle)
         self.state = k + 1
         for sp in plan.subsystems:
             rep: StepReply = replies[sp.name]
@@ -716,9 +825,10 @@ class _Loop:
                 raise SubsystemError(f"subsystem {sp.name} returned derivatives of lengths "
                                      f"{[len(r) for r in rows]}, expected {list(sp.orders)}",
                                      subsystem=sp.name, step=k, code="bad_size")
-            dvals = np.asarray([v for r in rows for v in r], dtype=float)
-            self._check_finite(dvals, sp, "outputs and their derivatives", k)
-            self.d[sp.d_slice] = dvals
+            flat = [v for r in rows for v in r]
+            if not all(map(math.isfinite, flat)):
+                self._check_finite(np.asarray(flat, dtype=float), sp, "outputs and their derivatives", k)
+            self.d[sp.d_slice] = flat
         # B: s and J at (x_{k+1}, z_k), then n fast iterations
         dTdz = np.zeros((len(self.T), len(z)))
         later = []
@@ -726,10 +836,14 @@ class _Loop:
             rep = replies[sp.name]
             if sp.name in early:
                 self._absorb(sp, rep.top, rep.jacobian, True, h, dTdz, k)
-            elif not (sp.name in windowed and self._take_window(sp, rep.window, z, w, k)
-                      and self._from_window(sp, z, dTdz)):
+            elif not (sp.name in windowed and self._take_window(sp, rep.window, z, w, k)):
                 later.append(sp)
         y_links = self._outputs()
+        if self.scalar and not later:
+            return self._step_scalar(k, z, y_links)
+        for sp in self.queried:
+            if sp.name in windowed and sp not in later:
+                self._from_window(sp, z, dTdz)
         if later:
             if windowed:
                 self.fallbacks += 1
@@ -773,10 +887,68 @@ class _Loop:
         except NumericalError as exc:
             exc.step = k
             raise
+        return self._finish(k, z, res)
+
+    def _step_scalar(self, k: int, z: FloatArray, y_links: FloatArray) -> tuple[FloatArray, float]:
+        """Point B for one boundary variable with every window in hand: the fast loop on floats."""
+        s_free = float(self.maps.s_free(self.d)[0])
+        z0 = float(z[0])
+        at_zk = self._scalar_s(z0, s_free)
+        assert at_zk is not None  # z_k is the center of every window just taken
+        s, J = at_zk
+        self.scalar_grad = self.scalar_last
+        if not math.isfinite(s) or abs(s) > self.s_limit:
+            self._commit_scalar()
+            who, share = self._largest_share_of_s()
+            raise DivergenceError(f"|s| = {abs(s):.3g} at z_k exceeds the bound {self.s_limit:g}; the largest "
+                                  f"share comes from subsystem {who} ({share:.3g})", step=k, subsystem=who)
+        free = np.array([s_free])
+        St, Sz = self.maps.St, self.maps.Sz
+
+        def oracle(zeta: float, jacobian: bool) -> tuple[float, float | None]:
+            got = self._scalar_s(zeta, s_free)
+            if got is not None:
+                if jacobian:
+                    self.scalar_grad = self.scalar_last
+                return got
+            # outside a window: one exact round trip (with new windows), as the array form does; it sets T
+            self.scalar_last = []
+            zv = np.array([zeta])
+            d = self._values_at(zv, jacobian, y_links)
+            if d is not None:
+                self.scalar_grad = [(sp.out_slice, [], d[sp.out_slice, 0].tolist()) for sp in self.queried]
+            value = float((free + St @ self.T + Sz @ zv)[0])
+            return value, (float(self.maps.jacobian(d)[0, 0]) if d is not None else None)
+
+        try:
+            try:
+                res = multirate_update_scalar(z0, s, J, oracle, self.n, self.eps0, self.s_limit)
+            finally:
+                self._commit_scalar()
+        except SingularJacobianError as exc:
+            who = self._culprits_of_singular_J(self._scalar_dTdz())
+            raise SingularJacobianError(
+                f"{exc}" + (f": y^(q) of subsystem {who} no longer depends on the boundary variables it is "
+                            "fed, so no z can satisfy the constraint" if who else ""),
+                step=k, subsystem=who or None) from exc
+        except DivergenceError as exc:
+            if exc.subsystem is not None:
+                exc.step = k
+                raise
+            who, share = self._largest_share_of_s()
+            raise DivergenceError(f"{exc}; the largest share of s comes from subsystem {who} ({share:.3g})",
+                                  step=k, subsystem=who) from exc
+        except NumericalError as exc:
+            exc.step = k
+            raise
+        return self._finish(k, z, res)
+
+    def _finish(self, k: int, z: FloatArray, res: Any) -> tuple[FloatArray, float]:
+        """After the fast loop: the new s, g and y, and the divergence monitor."""
         self.s = res.s
         self.g = self.maps.g(self.d, self.T, res.z)
         self.y = self._outputs()
-        self.recent_dz = (self.recent_dz + [res.z - z])[-3:]
+        self.recent_dz = [*self.recent_dz[-2:], np.abs(res.z - z)]
         self.history.append(StepRecord(s=float(np.abs(res.s).max()), saturated=res.saturated / self.n,
                                        remnant=res.remnant, jacobian=res.jacobian))
         del self.history[:-200]

@@ -34,10 +34,10 @@ from ..protocol import (
     StepRequest,
     TopReply,
     TopRequest,
-    WindowFit,
     WindowSpec,
     decode,
     encode,
+    pack,
 )
 from ..subsystem import Description, Subsystem
 from .loader import bind_parameters
@@ -54,7 +54,7 @@ class _Refused(Exception):
 
 
 def _finite(values: Sequence[float]) -> bool:
-    return all(math.isfinite(v) for v in values)
+    return all(map(math.isfinite, values))
 
 
 @dataclass(frozen=True)
@@ -138,7 +138,7 @@ class SubsystemService:
         try:
             msg = decode(payload)
             run_id = getattr(msg, "run_id", "")
-            step = getattr(msg, "step", getattr(msg, "state", None))
+            step = msg.step if hasattr(msg, "step") else getattr(msg, "state", None)
             if expect is not None and msg.kind != expect:
                 raise _Refused("wrong_kind", f"this key serves {expect!r} requests, got {msg.kind!r}")
             if msg.protocol != PROTOCOL_VERSION:
@@ -219,7 +219,7 @@ class SubsystemService:
             return self._last_step[2]  # a retried request: answer from cache, never step twice
         if req.step != self._state:
             raise _Refused("out_of_order", f"expected step {self._state}, got step {req.step}")
-        if not _finite([req.t, req.dt]):
+        if not (math.isfinite(req.t) and math.isfinite(req.dt)):
             raise _Refused("non_finite", f"t = {req.t!r} and dt = {req.dt!r} must both be finite")
         u = self._input_map(req.inputs, "inputs")
         points = [self._input_map(p, f"points[{i}]") for i, p in enumerate(req.points)]
@@ -234,8 +234,8 @@ class SubsystemService:
         try:
             top, jac = self._evaluate(sub, points, req.jacobian)
             window = self._fit_window(sub, req.window, samples) if req.window is not None else None
-            reply = encode(StepReply(run_id=req.run_id, subsystem=self.name, step=req.step,
-                                     derivatives=self._derivatives(), top=top, jacobian=jac, window=window))
+            reply = pack(StepReply, run_id=req.run_id, subsystem=self.name, step=req.step,
+                         derivatives=self._derivatives(), top=top, jacobian=jac, window=window)
         except _Refused as exc:
             reply = self._error(req.run_id, req.step, exc.code, str(exc))
         except Exception as exc:
@@ -289,8 +289,8 @@ class SubsystemService:
         samples = self._charge(self._state, len(points), req.window)
         top, jac = self._evaluate(sub, points, req.jacobian)
         window = self._fit_window(sub, req.window, samples) if req.window is not None else None
-        return encode(TopReply(run_id=req.run_id, subsystem=self.name, state=self._state, top=top,
-                               jacobian=jac, window=window))
+        return pack(TopReply, run_id=req.run_id, subsystem=self.name, state=self._state, top=top, jacobian=jac,
+                    window=window)
 
     # -- window form of the z-query -----------------------------------------------------------------
     def _check_window(self, spec: WindowSpec) -> None:
@@ -329,22 +329,29 @@ class SubsystemService:
         self._used[state] = used + points
         return min(samples, cap - used - points)
 
-    def _fit_window(self, sub: Subsystem, spec: WindowSpec, max_samples: int | None = None) -> WindowFit:
+    def _fit_window(self, sub: Subsystem, spec: WindowSpec, max_samples: int | None = None) -> dict[str, Any]:
+        """The fields of the :class:`WindowFit` of y^(q) over the window ``spec`` (for ``pack``)."""
         center = np.asarray(spec.center, dtype=float)
         axes = np.asarray(spec.axes, dtype=float)
-        names = self._inputs
+        names, outputs, top = self._inputs, self._outputs, sub.top
 
         def f(theta: np.ndarray) -> np.ndarray:
-            rows = center + theta @ axes
-            return np.array([[float(_lookup(got, o, "top()")) for o in self._outputs]
-                             for got in (sub.top(dict(zip(names, r.tolist()))) for r in rows)])
+            rows = (center + theta @ axes).tolist()
+            try:
+                return np.array([[float(got[o]) for o in outputs] for got in (top(dict(zip(names, r))) for r in rows)])
+            except (KeyError, TypeError):
+                for r in rows:  # again, slowly, to name what is missing (top is pure, contract rule 5)
+                    got = top(dict(zip(names, r)))
+                    for o in outputs:
+                        float(_lookup(got, o, "top()"))
+                raise
 
-        fit = fit_adaptive(f, axes.shape[0], len(self._outputs), spec.tol,
-                           spec.max_samples if max_samples is None else max_samples)
+        fit = fit_adaptive(f, axes.shape[0], len(outputs), spec.tol,
+                           spec.max_samples if max_samples is None else max_samples, start_degree=spec.degree)
         if self.budget.max_queries_per_step is not None:
             self._used[self._state] = self._used.get(self._state, 0) + fit.samples
-        return WindowFit(degree=fit.degree, coefficients=fit.coeffs.ravel().tolist(),
-                         error=fit.error.tolist(), converged=fit.converged, samples=fit.samples)
+        return {"degree": fit.degree, "coefficients": fit.coeffs.ravel().tolist(), "error": fit.error.tolist(),
+                "converged": fit.converged, "samples": fit.samples}
 
     # -- helpers -------------------------------------------------------------------------------------
     def _input_map(self, values: Sequence[float], what: str) -> dict[str, float]:

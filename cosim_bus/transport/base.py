@@ -7,7 +7,7 @@ of the protocol's content, so the coordinator cannot tell a local subsystem from
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Literal, Protocol
+from typing import Any, Literal, Protocol
 
 __all__ = ["Phase", "Transport"]
 
@@ -28,6 +28,18 @@ class Transport(Protocol):
         TransportError
             When the bus itself failed.
         """
+        ...
+
+    def send(self, phase: Phase, requests: Mapping[str, bytes]) -> Any:
+        """Send the requests and return at once: a handle for :meth:`collect`, which waits for the replies.
+
+        ``collect(send(phase, requests))`` is ``exchange(phase, requests)``; in between the caller may do
+        work of its own while the subsystems do theirs.
+        """
+        ...
+
+    def collect(self, handle: Any) -> dict[str, bytes]:
+        """Wait for every reply to the requests behind ``handle``; raises as :meth:`exchange` does."""
         ...
 
     def close(self) -> None:

@@ -28,5 +28,11 @@ class MemoryTransport:
                                        subsystem=missing[0])
         return {name: self.services[name].handle(payload, expect=phase) for name, payload in requests.items()}
 
+    def send(self, phase: Phase, requests: Mapping[str, bytes]) -> tuple[Phase, Mapping[str, bytes]]:
+        return phase, requests  # the services run when the replies are collected
+
+    def collect(self, handle: tuple[Phase, Mapping[str, bytes]]) -> dict[str, bytes]:
+        return self.exchange(*handle)
+
     def close(self) -> None:
         self.services.clear()

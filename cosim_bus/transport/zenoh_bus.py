@@ -237,13 +237,21 @@ class ZenohTransport:
             return False
 
     def exchange(self, phase: Phase, requests: Mapping[str, bytes]) -> dict[str, bytes]:
+        return self.collect(self.send(phase, requests))
+
+    def send(self, phase: Phase, requests: Mapping[str, bytes]) -> tuple[Phase, dict[str, Any]]:
+        """Send every request of a phase at once; the replies are read by :meth:`collect`."""
         try:
-            pending = {name: self._queriers[(name, phase)].get(payload=data) for name, data in requests.items()}
+            return phase, {name: self._queriers[(name, phase)].get(payload=data) for name, data in requests.items()}
         except KeyError as exc:
             raise SubsystemUnavailable(f"subsystem {exc.args[0][0]} is not part of this run",
                                        subsystem=str(exc.args[0][0])) from None
         except zenoh.ZError as exc:
             raise TransportError(f"the {phase} request could not be sent: {exc}") from exc
+
+    def collect(self, handle: tuple[Phase, dict[str, Any]]) -> dict[str, bytes]:
+        """Wait for the replies to what :meth:`send` sent, counting them: silence is an error, not assumed."""
+        phase, pending = handle
         out: dict[str, bytes] = {}
         missing: dict[str, str] = {}
         for name, handler in pending.items():

@@ -83,3 +83,36 @@ def test_tail_error_tracks_the_truncation():
     odd = np.zeros((1, 9))
     odd[0, 7] = 1e-3  # an odd function whose even top coefficient is 0 still shows its tail
     assert ch.tail_error(odd)[0] == pytest.approx(2e-3)
+
+
+@pytest.mark.parametrize("degree", [0, 1, 2, 5, 16, 64])
+@pytest.mark.parametrize("theta", [-1.0, -0.73, 0.0, 0.31, 1.0])
+def test_scalar_evaluation_matches_the_array_form(degree, theta):
+    rng = np.random.default_rng(degree)
+    c = rng.normal(size=degree + 1) / (1.0 + np.arange(degree + 1)) ** 2
+    value, grad = ch.evaluate(c[None, :], np.array([theta]))
+    got = ch.evaluate_scalar(c.tolist(), theta)
+    assert_allclose(got, [value[0], grad[0, 0]], rtol=1e-12, atol=1e-13)
+
+
+def test_the_next_fit_starts_at_the_degree_that_sufficed_or_half_of_it():
+    tol = 1e-9
+    smooth = ch.fit_adaptive(lambda th: np.exp(0.3 * th), p=1, n_out=1, tol=tol, max_samples=129)
+    start = ch.next_start_degree(smooth.coeffs, tol)
+    assert start in (smooth.degree, smooth.degree // 2)
+    again = ch.fit_adaptive(lambda th: np.exp(0.3 * th), p=1, n_out=1, tol=tol, max_samples=129,
+                            start_degree=start)
+    assert again.converged and again.samples <= smooth.samples
+    assert_allclose(again.coeffs[0, :3], smooth.coeffs[0, :3], rtol=0, atol=tol)
+    # a polynomial of degree 3 fitted at degree 16: its upper coefficients are round-off, so come down
+    c = np.zeros((1, 17))
+    c[0, :4] = [1.0, 0.5, 0.25, 0.125]
+    assert ch.next_start_degree(c, tol) == 8
+    c[0, 12] = 1e-3  # a real tail: stay at 16
+    assert ch.next_start_degree(c, tol) == 16
+    # two dimensions: the highest degree along any axis counts
+    c2 = np.zeros((1, 9, 9))
+    c2[0, 0, 0], c2[0, 1, 2] = 1.0, 0.1
+    assert ch.next_start_degree(c2, tol) == 4
+    c2[0, 0, 7] = 1e-2
+    assert ch.next_start_degree(c2, tol) == 8

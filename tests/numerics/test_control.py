@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import re
 
 import numpy as np
 import pytest
@@ -22,7 +23,14 @@ from numpy.testing import assert_allclose
 
 from cosim_bus.config import SystemFile, load_system, parse_system
 from cosim_bus.errors import DivergenceError, SingularJacobianError
-from cosim_bus.numerics import build_constraint_maps, fd_steps, multirate_update, newton_direction, saturate
+from cosim_bus.numerics import (
+    build_constraint_maps,
+    fd_steps,
+    multirate_update,
+    multirate_update_scalar,
+    newton_direction,
+    saturate,
+)
 from cosim_bus.runtime.loader import load_class
 from cosim_bus.runtime.local import run_memory
 from cosim_bus.runtime.results import read_results
@@ -405,3 +413,46 @@ def test_lti_systems_reach_s_zero_in_one_fast_iteration(index, jacobian, tol, zq
     assert abs(s[1]) < tol  # one fast iteration with eps0 = 1e3 lands on s = 0 at the first step ...
     assert np.max(np.abs(s[1:])) < tol  # ... and at every step after it
     assert np.max(remnant[1:]) < tol  # linear: no remnant
+
+
+# -- the scalar form of the fast loop: the array form's iterations, on floats -------------------------
+def _scalar(oracle):
+    def scalar(z, jacobian):
+        s, J = oracle(np.array([z]), jacobian)
+        return float(s[0]), (float(J[0, 0]) if J is not None else None)
+    return scalar
+
+
+@settings(max_examples=200, deadline=None)
+@given(z0=st.floats(-1.2, 1.2), c=st.floats(-3.0, 3.0), n=st.integers(1, 12),
+       eps0=st.floats(1e-4, 10.0))
+def test_scalar_form_is_bit_identical_to_the_array_form(z0, c, n, eps0):
+    def oracle(z, jacobian):
+        s = np.array([math.tan(z[0]) - c])
+        return s, (np.array([[1.0 + math.tan(z[0]) ** 2]]) if jacobian else None)
+
+    s0, J0 = oracle(np.array([z0]), True)
+    try:
+        want = multirate_update(np.array([z0]), s0, J0, oracle, n, eps0, s_limit=1e8)
+    except (DivergenceError, SingularJacobianError) as exc:
+        with pytest.raises(type(exc), match=re.escape(str(exc))):
+            multirate_update_scalar(z0, float(s0[0]), float(J0[0, 0]), _scalar(oracle), n, eps0, s_limit=1e8)
+        return
+    got = multirate_update_scalar(z0, float(s0[0]), float(J0[0, 0]), _scalar(oracle), n, eps0, s_limit=1e8)
+    assert got.z.tolist() == want.z.tolist() and got.s.tolist() == want.s.tolist()
+    assert (got.remnant, got.evaluations, got.saturated, got.jacobian) == \
+        (want.remnant, want.evaluations, want.saturated, want.jacobian)
+
+
+@pytest.mark.parametrize("oracle, J0, error", [
+    (_constant_oracle(math.nan), 1.0, "non-finite in fast iteration 1"),
+    (_constant_oracle(2e6), 1.0, r"\|s\| = 2e\+06 passed the bound 1e\+06"),
+    (_constant_oracle(1.0, 0.0), 1.0, "zero"),
+    (_constant_oracle(1.0), math.inf, "not finite"),
+])
+def test_scalar_form_fails_as_the_array_form(oracle, J0, error):
+    for run in (lambda: multirate_update(np.array([0.0]), np.array([1.0]), np.array([[J0]]), oracle, 3, 1.0,
+                                         s_limit=1e6),
+                lambda: multirate_update_scalar(0.0, 1.0, J0, _scalar(oracle), 3, 1.0, s_limit=1e6)):
+        with pytest.raises((DivergenceError, SingularJacobianError), match=error):
+            run()

@@ -32,6 +32,7 @@ from cosim_bus.protocol import (
     WindowSpec,
     decode,
     encode,
+    pack,
 )
 from cosim_bus.protocol.codec import MAX_MESSAGE_BYTES
 
@@ -110,6 +111,43 @@ def test_every_message_type_round_trips(sample):
     before = list(_floats(message.model_dump(mode="python")))
     after = list(_floats(back.model_dump(mode="python")))
     assert [_bits(x) for x in after] == [_bits(x) for x in before]
+
+
+def _as_fields(message):
+    """The keyword arguments of ``pack`` that stand for ``message``: only the fields it set, nested models
+    as dicts."""
+    dumped = message.model_dump(mode="python")
+    return {name: dumped[name] for name in message.model_fields_set}
+
+
+@pytest.mark.parametrize("sample", SAMPLES)
+def test_pack_gives_the_bytes_of_encode(sample):
+    message = SAMPLES[sample]
+    assert pack(type(message), **_as_fields(message)) == encode(message)
+
+
+@settings(max_examples=100, deadline=None)
+@given(inputs=st.lists(st.floats(allow_nan=False), max_size=4), step=st.integers(0, 2**40),
+       tol=st.floats(1e-15, 0.5), samples=st.integers(2, 4096), converged=st.booleans(),
+       coefficients=st.lists(st.floats(), max_size=9))
+def test_pack_gives_the_bytes_of_encode_for_the_messages_of_a_step(inputs, step, tol, samples, converged,
+                                                                  coefficients):
+    window = {"center": inputs, "axes": [inputs], "tol": tol, "max_samples": samples, "degree": 8}
+    request = StepRequest(run_id="r", step=step, t=0.5, dt=0.1, inputs=inputs, window=WindowSpec(**window))
+    assert pack(StepRequest, run_id="r", step=step, t=0.5, dt=0.1, inputs=inputs, window=window) == \
+        encode(request)
+    fit = {"degree": 3, "coefficients": coefficients, "error": inputs, "converged": converged,
+           "samples": samples}
+    reply = StepReply(run_id="r", subsystem="A", step=step, derivatives=[inputs], window=WindowFit(**fit))
+    assert pack(StepReply, run_id="r", subsystem="A", step=step, derivatives=[inputs], window=fit) == \
+        encode(reply)
+
+
+def test_pack_refuses_unknown_and_missing_fields():
+    with pytest.raises(TypeError, match="unknown fields colour"):
+        pack(TopRequest, run_id="r", state=0, points=[[0.0]], colour=1)
+    with pytest.raises(TypeError, match="missing field 'state'"):
+        pack(TopRequest, run_id="r", points=[[0.0]])
 
 
 def test_the_samples_cover_every_kind():
