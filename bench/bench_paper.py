@@ -29,8 +29,26 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 
 
-def raw_fanout_rtt(samples: int = 3000) -> float:
-    """Median µs of one round of concurrent gets to two bare queryables (same topology as cosim run)."""
+def cpu_seconds() -> float:
+    """CPU time (user + system) of this process and its live children, from /proc (nan elsewhere)."""
+    try:
+        pids = [os.getpid()]
+        for task in os.listdir("/proc/self/task"):
+            with open(f"/proc/self/task/{task}/children") as f:
+                pids += [int(p) for p in f.read().split()]
+        total = 0
+        for pid in pids:
+            with open(f"/proc/{pid}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+            total += int(fields[11]) + int(fields[12])
+        return total / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError):
+        return float("nan")
+
+
+def raw_fanout_rtt(samples: int = 3000) -> tuple[float, float]:
+    """Median µs of one round of concurrent gets to two bare queryables (same topology as cosim run), and
+    the CPU µs one round costs in all three processes."""
     import zenoh
 
     from cosim_bus.transport.zenoh_bus import BusOptions, open_session, wait_for_subsystems
@@ -52,14 +70,18 @@ def raw_fanout_rtt(samples: int = 3000) -> float:
                     for k in keys]
         payload = b"x" * 120
         times = []
+        cpu0 = 0.0
         for i in range(samples + 300):
+            if i == 300:
+                cpu0 = cpu_seconds()
             t0 = time.perf_counter()
             pending = [q.get(payload=payload) for q in queriers]
             got = sum(1 for h in pending for r in h if r.ok is not None)
             if got != 2:
                 raise RuntimeError(f"echo round {i}: {got} replies")
             times.append(time.perf_counter() - t0)
-        return statistics.median(times[300:]) * 1e6
+        cpu = (cpu_seconds() - cpu0) / samples * 1e6
+        return statistics.median(times[300:]) * 1e6, cpu
     finally:
         for p in procs:
             p.terminate()
@@ -72,14 +94,21 @@ def one(case: str, transport: str, zquery: str, steps: int) -> dict[str, float]:
     dt = 0.1
     system = load_system(ROOT / "examples" / "paper" / f"{case}.toml",
                          [f"run.t_end={steps * dt}", f"coordinator.zquery={zquery}"])
+    cpu: dict[int, float] = {}
+
+    def progress(done: int, total: int) -> None:  # CPU of every process over the steps, start-up left out
+        if done in (1, total):
+            cpu[done] = cpu_seconds()
+
     with tempfile.TemporaryDirectory() as tmp:
         if transport == "memory":
-            s = run_memory(system, Path(tmp))
+            s = run_memory(system, Path(tmp), progress)
         else:
-            _, s = run_embedded(system, Path(tmp))
+            _, s = run_embedded(system, Path(tmp), progress=progress)
     assert s.status == "completed", s.message
     return {"steps_per_s": s.steps_per_s, "us_per_step": 1e6 * s.loop_s / s.steps,
-            "round_trips_per_step": s.round_trips / s.steps, "window_fallbacks": s.window_fallbacks}
+            "round_trips_per_step": s.round_trips / s.steps, "window_fallbacks": s.window_fallbacks,
+            "cpu_us_per_step": (cpu[steps] - cpu[1]) / (steps - 1) * 1e6}
 
 
 def main() -> None:
@@ -90,7 +119,7 @@ def main() -> None:
     ap.add_argument("--write", action="store_true", help="update bench/README.md and bench/results.json")
     args = ap.parse_args()
 
-    rtt = min(raw_fanout_rtt() for _ in range(args.repeat))
+    rtt, rtt_cpu = min(raw_fanout_rtt() for _ in range(args.repeat))
     rows = []
     for transport, zquery in (("memory", "exact"), ("memory", "window"), ("zenoh", "exact"), ("zenoh", "window")):
         best = min((one(args.case, transport, zquery, args.steps) for _ in range(args.repeat)),
@@ -102,17 +131,20 @@ def main() -> None:
     lines = [f"Paper example `{args.case}` (n = {n}), {args.steps} steps, best of {args.repeat}; "
              f"{platform.python_implementation()} {platform.python_version()}, {os.cpu_count()} cores.",
              "", f"Raw Zenoh fan-out round trip (bare get to two queryables, same topology): "
-             f"**{rtt:.0f} µs** median.", "",
-             "| transport | z-query | steps/s | µs/step | round trips/step | window fallbacks | µs/step ÷ raw RTT |",
-             "|---|---|---:|---:|---:|---:|---:|"]
+             f"**{rtt:.0f} µs** median, using {rtt_cpu:.0f} µs of CPU per round in the three processes.", "",
+             "| transport | z-query | steps/s | µs/step | CPU µs/step | round trips/step | window fallbacks "
+             "| µs/step ÷ raw RTT |",
+             "|---|---|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         ratio = "" if r["transport"] == "memory" else f"{r['ratio_to_raw_rtt']:.2f}"
         lines.append(f"| {r['transport']} | {r['zquery']} | {r['steps_per_s']:,.0f} | {r['us_per_step']:.0f} | "
-                     f"{r['round_trips_per_step']:.2f} | {r['window_fallbacks']} | {ratio} |")
+                     f"{r['cpu_us_per_step']:.0f} | {r['round_trips_per_step']:.2f} | {r['window_fallbacks']} "
+                     f"| {ratio} |")
     table = "\n".join(lines)
     print(f"$ {cmd}\n\n{table}")
     if args.write:
-        (HERE / "results.json").write_text(json.dumps({"command": cmd, "raw_rtt_us": rtt, "rows": rows,
+        (HERE / "results.json").write_text(json.dumps({"command": cmd, "raw_rtt_us": rtt,
+                                                       "raw_rtt_cpu_us": rtt_cpu, "rows": rows,
                                                        "case": args.case, "n": n}, indent=2) + "\n")
         readme = HERE / "README.md"
         text = readme.read_text() if readme.exists() else "<!-- paper:begin -->\n<!-- paper:end -->\n"

@@ -138,6 +138,13 @@ def _prepare(co: Any, cfg: Any, quiet: bool) -> None:
         _print_plan(co, cfg)
 
 
+def _some(items: list[str], what: str = "") -> str:
+    """A list for one line of output: all of it up to 6 items, else the first three and the last."""
+    if len(items) <= 6:
+        return ", ".join(items)
+    return ", ".join(items[:3]) + f", ..., {items[-1]} ({len(items)}{' ' + what if what else ''})"
+
+
 def _finish(summary: Any, out: Path, plots_wanted: bool) -> int:
     plots = []
     if plots_wanted:
@@ -145,10 +152,13 @@ def _finish(summary: Any, out: Path, plots_wanted: bool) -> int:
 
         plots = plot_run(out)
     verdict = "converged" if summary.converged else "did not converge"
-    z = ", ".join(f"{k} = {v:.6g}" for k, v in summary.final_z.items())
+    z = _some([f"{k} = {v:.6g}" for k, v in summary.final_z.items()], "boundary variables in summary.json")
     print(f"{summary.status}: {summary.message}" if summary.status != "completed" else
           f"completed: {summary.steps} steps in {summary.loop_s:.3g} s ({summary.steps_per_s:,.0f} steps/s), "
-          f"{summary.round_trips_per_step:.3g} round trips per step")
+          f"{summary.round_trips_per_step:.3g} round trips per step"
+          + (f" ({summary.queries_per_step:.3g} bus queries: the requests to "
+             + "; ".join(_some(g) for g in summary.batches.values()) + " go in one query per process)"
+             if summary.batches else ""))
     print(f"  {verdict} (tol {summary.tol:g}): late max|g| = {_fmt(summary.late_max_abs_g)}, "
           f"late max|s| = {_fmt(summary.late_max_abs_s)}, max|s| = {_fmt(summary.max_abs_s)}; final {z}")
     if summary.diagnosis and summary.status == "completed":

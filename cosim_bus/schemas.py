@@ -23,6 +23,8 @@ from pydantic import BaseModel
 
 from .config import SystemConfig
 from .protocol.messages import (
+    BatchReply,
+    BatchRequest,
     DescribeReply,
     DescribeRequest,
     ErrorReply,
@@ -50,6 +52,8 @@ MESSAGES: dict[str, type[BaseModel]] = {
     "restore_request": RestoreRequest,
     "restore_reply": RestoreReply,
     "error_reply": ErrorReply,
+    "batch_request": BatchRequest,
+    "batch_reply": BatchReply,
 }
 
 _SUFFIX = ".schema.json"

@@ -228,7 +228,8 @@ def access_control(runs: Sequence[str], subsystems: Sequence[str], ids: Identiti
     policies: list[dict[str, Any]] = []
 
     def queryables(name: str) -> list[str]:
-        return [keys.sub_key(run, name, phase) for run in runs for phase in keys.PHASES]
+        return [keys.sub_key(run, name, phase) for run in runs for phase in keys.PHASES] + \
+            [keys.sub_batch(run, name) for run in runs]
 
     stops = [keys.ctl_stop(run) for run in runs]
     for name in subsystems:

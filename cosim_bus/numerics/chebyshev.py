@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = ["nodes", "coefficients", "evaluate", "evaluate_scalar", "tail_error", "ChebFit", "fit_adaptive",
-           "next_start_degree"]
+           "next_start_degree", "START_DEGREE"]
 
 FloatArray = NDArray[np.float64]
 
@@ -150,11 +150,11 @@ class ChebFit:
 
 
 #: The degree a fit starts at when nothing better is known.
-_START = 4
+START_DEGREE = 4
 
 
 def fit_adaptive(f: Callable[[FloatArray], FloatArray], p: int, n_out: int, tol: float,
-                 max_samples: int, start_degree: int = _START) -> ChebFit:
+                 max_samples: int, start_degree: int = START_DEGREE) -> ChebFit:
     """Fit f over [-1, 1]^p, doubling the degree from ``start_degree`` until converged.
 
     Parameters
@@ -230,9 +230,9 @@ def next_start_degree(coeffs: FloatArray, tol: float) -> int:
     instead of log2(d / 4) + 1 rounds; halving lets the degree come down again when y^(q) gets simpler.
     """
     d = coeffs.shape[1] - 1
-    if d <= _START:
-        return _START
+    if d <= START_DEGREE:
+        return START_DEGREE
     grid = np.indices(coeffs.shape[1:]).max(axis=0) if coeffs.ndim > 2 else np.arange(d + 1)
     upper = np.abs(coeffs[:, grid > d // 2])
     scale = max(1.0, float(np.abs(coeffs.reshape(coeffs.shape[0], -1)[:, 0]).max()))
-    return max(_START, d // 2) if float(upper.max()) <= tol * scale else d
+    return max(START_DEGREE, d // 2) if float(upper.max()) <= tol * scale else d

@@ -2,6 +2,8 @@
 
 from .codec import decode, encode, pack
 from .messages import (
+    BatchReply,
+    BatchRequest,
     Capabilities,
     DescribeReply,
     DescribeRequest,
@@ -19,6 +21,8 @@ from .messages import (
 )
 
 __all__ = [
+    "BatchReply",
+    "BatchRequest",
     "Capabilities",
     "DescribeReply",
     "DescribeRequest",

@@ -6,6 +6,8 @@ All keys live under ``cosim/<run>/``, so concurrent runs on one router never mix
     cosim/<run>/sub/<name>/step         queryable: StepRequest
     cosim/<run>/sub/<name>/top          queryable: TopRequest (z-queries)
     cosim/<run>/sub/<name>/restore      queryable: RestoreRequest (resume after a restart)
+    cosim/<run>/sub/<name>/batch        queryable of a process serving several subsystems, <name> the first:
+                                        the step or top requests of all of them in one query
     cosim/<run>/sub/<name>/alive        liveliness token while the service runs
     cosim/<run>/sub/<name>/out          publication: the subsystem's step reply, once per step
     cosim/<run>/bcc/status              publication: run status (JSON), on every change and every 0.5 s
@@ -18,12 +20,14 @@ from __future__ import annotations
 
 import re
 
-__all__ = ["ROOT", "PHASES", "check_segment", "sub_key", "sub_alive", "sub_alive_all", "sub_out", "bcc_key", "ctl_stop",
-           "run_prefix", "name_from_alive"]
+__all__ = ["ROOT", "PHASES", "BATCHED", "check_segment", "sub_key", "sub_batch", "sub_alive", "sub_alive_all",
+           "sub_out", "bcc_key", "ctl_stop", "run_prefix", "name_from_alive"]
 
 ROOT = "cosim"
 #: The queryables of a subsystem service.
 PHASES = ("describe", "step", "top", "restore")
+#: The phases whose requests a process serving several subsystems takes in one query.
+BATCHED = ("step", "top")
 _SEGMENT = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 
 
@@ -43,6 +47,11 @@ def sub_key(run: str, name: str, phase: str) -> str:
     if phase not in PHASES:
         raise ValueError(f"unknown phase {phase!r}")
     return f"{run_prefix(run)}/sub/{check_segment(name, 'subsystem name')}/{phase}"
+
+
+def sub_batch(run: str, name: str) -> str:
+    """Batch queryable of the process whose first subsystem is ``name``."""
+    return f"{run_prefix(run)}/sub/{check_segment(name, 'subsystem name')}/batch"
 
 
 def sub_alive(run: str, name: str) -> str:

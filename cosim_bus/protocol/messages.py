@@ -16,6 +16,8 @@ Exchange, per run (ALGORITHM.md §4, Table 1)::
     TopRequest(state=k+1, points) ───▶    (n fast iterations of the coordinator)
                                   ◀───    TopReply
     any request                   ◀───    ErrorReply(code, message) when it cannot be served
+    BatchRequest(phase, requests) ───▶    a process serving several subsystems: the step or top requests
+                                  ◀───    of all of them in one query; BatchReply(replies)
 """
 
 from __future__ import annotations
@@ -43,6 +45,8 @@ __all__ = [
     "RestoreRequest",
     "RestoreReply",
     "ErrorReply",
+    "BatchRequest",
+    "BatchReply",
     "Request",
     "Reply",
     "Message",
@@ -107,6 +111,9 @@ class DescribeReply(_Message):
     capabilities: Capabilities = Capabilities()
     initial: Matrix
     software: str = ""
+    # Set when one process serves several subsystems: the first of them, whose batch queryable takes the
+    # step and top requests of all of them in one query (``keys.sub_batch``).
+    batch: Name | None = None
 
     @model_validator(mode="after")
     def _initial_fits_the_outputs(self) -> DescribeReply:
@@ -225,10 +232,32 @@ class ErrorReply(_Message):
     run_id: str = ""
 
 
-Request = Annotated[DescribeRequest | StepRequest | TopRequest | RestoreRequest, Field(discriminator="kind")]
-Reply = Annotated[DescribeReply | StepReply | TopReply | RestoreReply | ErrorReply, Field(discriminator="kind")]
+class BatchRequest(_Message):
+    """The step or top requests of several subsystems that one process serves, in one query.
+
+    It goes to the batch queryable of the process (``keys.sub_batch`` of its first subsystem, named in each
+    ``DescribeReply.batch``). Each entry is the encoded request the subsystem's own queryable would get, and
+    is answered exactly as if it had come alone.
+    """
+
+    kind: Literal["batch"] = "batch"
+    phase: Literal["step", "top"]
+    requests: Annotated[dict[Name, bytes], Field(min_length=1, max_length=MAX_PORTS)]
+
+
+class BatchReply(_Message):
+    """The encoded reply of each subsystem of a :class:`BatchRequest` (an ``ErrorReply`` where refused)."""
+
+    kind: Literal["batch_replies"] = "batch_replies"
+    replies: Annotated[dict[Name, bytes], Field(max_length=MAX_PORTS)]
+
+
+Request = Annotated[DescribeRequest | StepRequest | TopRequest | RestoreRequest | BatchRequest,
+                    Field(discriminator="kind")]
+Reply = Annotated[DescribeReply | StepReply | TopReply | RestoreReply | ErrorReply | BatchReply,
+                  Field(discriminator="kind")]
 Message = Annotated[
-    DescribeRequest | StepRequest | TopRequest | RestoreRequest | DescribeReply | StepReply | TopReply
-    | RestoreReply | ErrorReply,
+    DescribeRequest | StepRequest | TopRequest | RestoreRequest | BatchRequest | DescribeReply | StepReply
+    | TopReply | RestoreReply | ErrorReply | BatchReply,
     Field(discriminator="kind"),
 ]

@@ -327,6 +327,11 @@ class Coordinator:
         if problems:
             raise ConfigError(problems)
         self.plan = compile_plan(self.config, self.descriptions)
+        # subsystems that one process serves: their step and top requests in one query, if the bus can
+        batches = {n: d.batch for n, d in self.descriptions.items() if d.batch in self.descriptions}
+        use_batches = getattr(self.transport, "use_batches", None)
+        if batches and use_batches is not None:
+            use_batches(batches)
         return self.plan
 
     # -- the loop ------------------------------------------------------------------------------------
@@ -403,6 +408,7 @@ class Coordinator:
         loop_s = time.perf_counter() - t_loop
         done = writer.rows - 1 if writer.rows else 0
         converged = (status == "completed" and stats.late_g < cfg.tol and stats.late_s < cfg.tol)
+        queries = int(getattr(self.transport, "queries", 0))
         diagnosis = "" if converged or status == "failed" else self._diagnosis(loop)
         summary = RunSummary(
             status=status, message=message, run_id=self.run_id, transport=self.transport_name,
@@ -415,6 +421,8 @@ class Coordinator:
             steps_per_s=done / loop_s if loop_s > 0 else math.nan,
             round_trips=self.round_trips, round_trips_per_step=self.round_trips / max(done, 1),
             window_fallbacks=loop.fallbacks if loop is not None else 0,
+            queries=queries, queries_per_step=queries / max(done, 1),
+            batches=dict(getattr(self.transport, "batches", {})),
             interruptions=list(self.interruptions), diagnosis=diagnosis,
             failed_step=failed_step, subsystem=culprit,
             config=self.config.model_dump(mode="json", by_alias=True),
@@ -671,7 +679,7 @@ class _Loop:
         """The fields of a :class:`WindowSpec` around inputs ``u`` with half-widths ``w`` (for ``pack``)."""
         axes = [(sp.Gz[:, col] * w[col]).tolist() for col in sp.fd_columns]
         return {"center": u.tolist(), "axes": axes, "tol": self.window_tol, "max_samples": self.window_samples,
-                "degree": self.degree.get(sp.name, 4)}
+                "degree": self.degree.get(sp.name, chebyshev.START_DEGREE)}
 
     def _take_window(self, sp: SubsystemPlan, fit: WindowFit | None, z: FloatArray, w: FloatArray,
                      step: int) -> bool:

@@ -22,6 +22,7 @@ from typing import Any
 from ..config import SystemFile
 from ..errors import SubsystemUnavailable
 from ..transport.zenoh_bus import (
+    BatchHost,
     BusOptions,
     RunMonitor,
     ServiceHost,
@@ -56,19 +57,26 @@ def serve(target: str, name: str | Sequence[str], run_id: str, bus: BusOptions, 
     """Serve the class named by ``target`` as subsystem ``name`` until stopped (stop message or signal).
 
     Several names serve several instances of the class from this one process (a supplier's identical
-    parts), each with its own state, queryables and liveliness token. The service answers only run
+    parts), each with its own state, queryables and liveliness token; their step and top requests can
+    also come in one query to the process's batch queryable. The service answers only run
     ``run_id``. With ``state_dir``, a class that can save and restore its state is checkpointed there after
     every step, so that a restarted service can resume the run; ``budget`` caps the z-queries it answers
     (the supplier's guard against model extraction).
     """
     names = [name] if isinstance(name, str) else list(name)
     cls = load_class(target, Path.cwd(), field="TARGET")
-    services = [SubsystemService(cls, n, state_dir=state_dir, run_id=run_id, budget=budget) for n in names]
+    batch = names[0] if len(names) > 1 else None  # several subsystems: their requests may come in one query
+    services = [SubsystemService(cls, n, state_dir=state_dir, run_id=run_id, budget=budget, batch=batch)
+                for n in names]
     if not bus.config_file:
         bus = replace(bus, extra=(("transport/link/tx/lease", SERVICE_LEASE_MS), *bus.extra))
     session = open_session(bus, report)
     with session, ExitStack() as stack:
-        hosts = [stack.enter_context(ServiceHost(session, s, run_id, publish=publish)) for s in services]
+        hosts = [ServiceHost(session, s, run_id, publish=publish) for s in services]
+        if batch is not None:  # before the hosts' liveliness tokens say they are there
+            stack.enter_context(BatchHost(session, hosts, run_id))
+        for host in hosts:
+            stack.enter_context(host)
 
         def on_signal(signum: int, _frame: Any) -> None:
             for host in hosts:

@@ -89,6 +89,9 @@ class RunSummary:
     round_trips: int
     round_trips_per_step: float
     window_fallbacks: int = 0  # round trips of exact z-queries made because a window did not serve
+    queries: int = 0  # bus queries sent (a batch to one process serving several subsystems counts one)
+    queries_per_step: float = 0.0
+    batches: dict[str, list[str]] = field(default_factory=dict)  # subsystems whose requests went in one query
     interruptions: list[dict[str, Any]] = field(default_factory=list)  # router losses the run rode out
     diagnosis: str = ""  # for a run that diverged or did not converge: which parameter to change
     failed_step: int | None = None

@@ -10,7 +10,7 @@ from __future__ import annotations
 import logging
 import math
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Collection, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -22,6 +22,8 @@ from .. import PROTOCOL_VERSION, __version__
 from ..errors import ProtocolError
 from ..numerics.chebyshev import fit_adaptive
 from ..protocol import (
+    BatchReply,
+    BatchRequest,
     Capabilities,
     DescribeReply,
     DescribeRequest,
@@ -42,7 +44,7 @@ from ..protocol import (
 from ..subsystem import Description, Subsystem
 from .loader import bind_parameters
 
-__all__ = ["SubsystemService", "QueryBudget"]
+__all__ = ["SubsystemService", "QueryBudget", "handle_batch"]
 
 log = logging.getLogger(__name__)
 
@@ -107,12 +109,16 @@ class SubsystemService:
         starting a new one (the in-memory transport).
     budget
         The supplier's cap on z-queries per step and on window widths.
+    batch
+        When one process serves several subsystems: the first of them, whose batch queryable also takes this
+        one's step and top requests (told to the coordinator in the describe reply).
     """
 
     def __init__(self, factory: type[Subsystem], name: str, state_dir: Path | None = None, *,
-                 run_id: str | None = None, budget: QueryBudget | None = None) -> None:
+                 run_id: str | None = None, budget: QueryBudget | None = None, batch: str | None = None) -> None:
         self.factory = factory
         self.name = name
+        self.batch = batch
         self.run_id = run_id
         self.budget = budget or QueryBudget()
         self._used: dict[int, int] = {}  # z-queries answered at each recent state
@@ -202,6 +208,7 @@ class SubsystemService:
                                       checkpoints=self.state_dir is not None),
             initial=self._derivatives(),
             software=f"cosim-bus {__version__}; {self.factory.__module__}.{self.factory.__qualname__}",
+            batch=self.batch,
         )
         return encode(reply)
 
@@ -388,6 +395,29 @@ class SubsystemService:
                 jac.append([[float(_lookup(got_j, o, "top_jacobian()").get(i, 0.0)) for i in self._inputs]
                             for o in self._outputs])
         return top, jac
+
+
+def handle_batch(payload: bytes, answer: Callable[[str, bytes, str], bytes], names: Collection[str]) -> bytes:
+    """Answer a :class:`BatchRequest` to the subsystems ``names`` that this process serves.
+
+    ``answer(name, request, phase)`` answers one request as that subsystem's own queryable would, so a
+    batched request and a single one get the same reply. A batch that cannot be read, or that names a
+    subsystem served elsewhere, gets an :class:`ErrorReply` and nothing is answered.
+    """
+    run_id = ""
+    try:
+        msg = decode(payload)
+        run_id = getattr(msg, "run_id", "")
+        if not isinstance(msg, BatchRequest):
+            raise ProtocolError(f"this key serves batch requests, got {msg.kind!r}", code="wrong_kind")
+        elsewhere = sorted(n for n in msg.requests if n not in names)
+        if elsewhere:
+            raise ProtocolError(f"this process serves {', '.join(sorted(names))}, not {', '.join(elsewhere)}",
+                                code="wrong_subsystem")
+    except ProtocolError as exc:
+        return encode(ErrorReply(run_id=run_id, code=exc.code, message=str(exc)))
+    replies = {name: answer(name, data, msg.phase) for name, data in msg.requests.items()}
+    return pack(BatchReply, run_id=msg.run_id, replies=replies)
 
 
 def _lookup(values: Mapping[str, Any], key: str, where: str) -> Any:

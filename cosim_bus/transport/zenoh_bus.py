@@ -23,12 +23,12 @@ from typing import Any
 
 import zenoh
 
-from ..errors import SubsystemError, SubsystemUnavailable, TransportError
-from ..protocol import keys
-from ..runtime.service import SubsystemService
+from ..errors import ProtocolError, SubsystemError, SubsystemUnavailable, TransportError
+from ..protocol import BatchReply, BatchRequest, ErrorReply, decode, keys, pack
+from ..runtime.service import SubsystemService, handle_batch
 from .base import Phase
 
-__all__ = ["BusOptions", "open_session", "ServiceHost", "ZenohTransport", "RunMonitor",
+__all__ = ["BusOptions", "open_session", "ServiceHost", "BatchHost", "ZenohTransport", "RunMonitor",
            "wait_for_subsystems", "send_stop", "watch_run"]
 
 
@@ -160,10 +160,19 @@ class ServiceHost:
                 reply = self.service.handle(payload, expect=phase)
             query.reply(key, reply)
             query.drop()
-            if phase == "step" and self._publisher is not None:
-                self._publisher.put(reply)
+            self.published(phase, reply)
 
         return on_query
+
+    def answer(self, payload: bytes, phase: str) -> bytes:
+        """Answer one request of a batch (:class:`BatchHost`), as this subsystem's own queryable would."""
+        with self._lock:
+            return self.service.handle(payload, expect=phase)
+
+    def published(self, phase: str, reply: bytes) -> None:
+        """After a step reply went out: publish it on the subsystem's output key."""
+        if phase == "step" and self._publisher is not None:
+            self._publisher.put(reply)
 
     def _on_stop(self, sample: zenoh.Sample) -> None:
         self._stopped.set()
@@ -174,6 +183,46 @@ class ServiceHost:
     def wait(self, timeout: float | None = None) -> bool:
         """Block until stopped; True if stopped, False on timeout."""
         return self._stopped.wait(timeout)
+
+
+class BatchHost:
+    """The batch queryable of a process that serves several subsystems (``cosim serve --name a --name b``).
+
+    It takes the step or top requests of all of them in one query, under the key of the first, and
+    answers each through its :class:`ServiceHost`; declare it before the hosts' liveliness tokens.
+    """
+
+    def __init__(self, session: zenoh.Session, hosts: Sequence[ServiceHost], run_id: str) -> None:
+        self.session = session
+        self.hosts = {h.service.name: h for h in hosts}
+        self.key = keys.sub_batch(run_id, hosts[0].service.name)
+        self._queryable: Any = None
+
+    def __enter__(self) -> BatchHost:
+        self._queryable = self.session.declare_queryable(self.key, self._on_query)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._queryable is not None:
+            try:
+                self._queryable.undeclare()
+            except zenoh.ZError:
+                pass
+            self._queryable = None
+
+    def _on_query(self, query: zenoh.Query) -> None:
+        payload = query.payload.to_bytes() if query.payload is not None else b""
+        answered: list[tuple[str, str, bytes]] = []
+
+        def answer(name: str, request: bytes, phase: str) -> bytes:
+            reply = self.hosts[name].answer(request, phase)
+            answered.append((name, phase, reply))
+            return reply
+
+        query.reply(self.key, handle_batch(payload, answer, self.hosts))
+        query.drop()
+        for name, phase, reply in answered:
+            self.hosts[name].published(phase, reply)
 
 
 class ZenohTransport:
@@ -199,6 +248,9 @@ class ZenohTransport:
         self.names = list(names)
         self.is_router = is_router
         self._queriers: dict[tuple[str, str], Any] = {}
+        self._batch_queriers: dict[str, Any] = {}  # first subsystem of a process -> querier of its batch key
+        self._owner: dict[str, str] = {}
+        self.queries = 0  # queries sent (a batch counts one)
         for name in self.names:
             for phase in keys.PHASES:
                 self._queriers[(name, phase)] = session.declare_querier(
@@ -239,22 +291,58 @@ class ZenohTransport:
     def exchange(self, phase: Phase, requests: Mapping[str, bytes]) -> dict[str, bytes]:
         return self.collect(self.send(phase, requests))
 
-    def send(self, phase: Phase, requests: Mapping[str, bytes]) -> tuple[Phase, dict[str, Any]]:
-        """Send every request of a phase at once; the replies are read by :meth:`collect`."""
+    def use_batches(self, owner: Mapping[str, str]) -> None:
+        """Send the step and top requests of subsystems served by one process in one query to its batch
+        queryable: ``owner[name]`` is the first subsystem of the process serving ``name``."""
+        for first in set(owner.values()) - set(self._batch_queriers):
+            self._batch_queriers[first] = self.session.declare_querier(
+                keys.sub_batch(self.run_id, first), target=zenoh.QueryTarget.ALL,
+                consolidation=zenoh.ConsolidationMode.NONE, timeout=self.timeout)
+        self._owner = dict(owner)
+
+    @property
+    def batches(self) -> dict[str, list[str]]:
+        """The subsystems whose step and top requests go in one query, by the first of each process."""
+        groups: dict[str, list[str]] = {}
+        for name, first in self._owner.items():
+            groups.setdefault(first, []).append(name)
+        return groups
+
+    def send(self, phase: Phase, requests: Mapping[str, bytes]) -> tuple[Phase, dict[Any, Any]]:
+        """Send every request of a phase at once; the replies are read by :meth:`collect`.
+
+        Requests to two or more subsystems of one process (see :meth:`use_batches`) go as one batch query.
+        """
+        singles: dict[str, bytes] = dict(requests)
+        batches: dict[str, dict[str, bytes]] = {}
+        if self._owner and phase in keys.BATCHED:
+            for name in list(singles):
+                first = self._owner.get(name)
+                if first is not None:
+                    batches.setdefault(first, {})[name] = singles.pop(name)
+            for first, members in list(batches.items()):
+                if len(members) == 1:
+                    singles.update(batches.pop(first))
         try:
-            return phase, {name: self._queriers[(name, phase)].get(payload=data) for name, data in requests.items()}
+            pending: dict[Any, Any] = {name: self._queriers[(name, phase)].get(payload=data)
+                                       for name, data in singles.items()}
+            for first, members in batches.items():
+                envelope = pack(BatchRequest, run_id=self.run_id, phase=phase, requests=members)
+                pending[tuple(members)] = self._batch_queriers[first].get(payload=envelope)
         except KeyError as exc:
             raise SubsystemUnavailable(f"subsystem {exc.args[0][0]} is not part of this run",
                                        subsystem=str(exc.args[0][0])) from None
         except zenoh.ZError as exc:
             raise TransportError(f"the {phase} request could not be sent: {exc}") from exc
+        self.queries += len(pending)
+        return phase, pending
 
-    def collect(self, handle: tuple[Phase, dict[str, Any]]) -> dict[str, bytes]:
+    def collect(self, handle: tuple[Phase, dict[Any, Any]]) -> dict[str, bytes]:
         """Wait for the replies to what :meth:`send` sent, counting them: silence is an error, not assumed."""
         phase, pending = handle
         out: dict[str, bytes] = {}
         missing: dict[str, str] = {}
-        for name, handler in pending.items():
+        for who, handler in pending.items():
             oks: list[bytes] = []
             errors: list[str] = []
             for reply in handler:
@@ -262,15 +350,22 @@ class ZenohTransport:
                     oks.append(reply.ok.payload.to_bytes())
                 elif reply.err is not None:
                     errors.append(reply.err.payload.to_string())
+            names = list(who) if isinstance(who, tuple) else [who]
             if len(oks) == 1:
-                out[name] = oks[0]
+                if isinstance(who, tuple):
+                    got = self._unbatch(oks[0], names)
+                    out.update(got)
+                    missing.update({n: "no_reply" for n in names if n not in got})
+                else:
+                    out[who] = oks[0]
             elif len(oks) > 1:
-                raise SubsystemError(f"{len(oks)} services answer as subsystem {name} in run {self.run_id}: "
+                raise SubsystemError(f"{len(oks)} services answer as subsystem {names[0]} in run {self.run_id}: "
                                      "stop the extra ones or give them another --name/--run",
-                                     subsystem=name, code="duplicate")
+                                     subsystem=names[0], code="duplicate")
             else:
                 # a silent queryable gives one "Timeout" error at the deadline; no queryable, no reply at all
-                missing[name] = "timeout" if any("Timeout" in e for e in errors) else "no_reply"
+                why = "timeout" if any("Timeout" in e for e in errors) else "no_reply"
+                missing.update({n: why for n in names})
         if missing:
             text = "; ".join(f"subsystem {n}: " + (f"no reply within {self.timeout:g} s" if why == "timeout"
                                                    else "no reply") for n, why in missing.items())
@@ -278,13 +373,29 @@ class ZenohTransport:
                                        code=next(iter(missing.values())), missing=missing, replies=out)
         return out
 
+    def _unbatch(self, data: bytes, names: Sequence[str]) -> dict[str, bytes]:
+        """The replies in a :class:`BatchReply` (an error reply is the error of every subsystem in it)."""
+        try:
+            msg = decode(data)
+        except ProtocolError as exc:
+            raise SubsystemError(f"the process serving {', '.join(names)} sent an unreadable batch reply: {exc}",
+                                 subsystem=names[0], code="malformed") from exc
+        if isinstance(msg, ErrorReply):
+            raise SubsystemError(f"the process serving {', '.join(names)} refused a batch: {msg.message}",
+                                 subsystem=names[0], code=msg.code)
+        if not isinstance(msg, BatchReply):
+            raise SubsystemError(f"the process serving {', '.join(names)} answered a batch with a {msg.kind!r} "
+                                 "message", subsystem=names[0], code="wrong_kind")
+        return {n: msg.replies[n] for n in names if n in msg.replies}
+
     def close(self) -> None:
-        for q in [*self._queriers.values(), self._watch]:
+        for q in [*self._queriers.values(), *self._batch_queriers.values(), self._watch]:
             try:
                 q.undeclare()
             except zenoh.ZError:
                 pass
         self._queriers.clear()
+        self._batch_queriers.clear()
 
 
 def wait_for_subsystems(session: zenoh.Session, run_id: str, names: Sequence[str], timeout: float,

@@ -172,3 +172,52 @@ def test_one_process_serves_several_subsystems(tmp_path):
     assert len(logs) == 2
     np.testing.assert_allclose(results(tmp_path / "bus")[1], results(tmp_path / "mem")[1], rtol=0, atol=1e-6,
                                equal_nan=True)
+    # the branches' step requests went in one query: 2 queries a step (source, branches), not 5
+    summary = json.loads((tmp_path / "bus" / "summary.json").read_text())
+    assert summary["batches"] == {"b1": ["b1", "b2", "b3", "b4"]}
+    assert 2.0 <= summary["queries_per_step"] < 2.2 and summary["round_trips_per_step"] < 1.1
+    assert "the requests to b1, b2, b3, b4 go in one query per process" in proc.stdout
+
+
+def test_a_process_serving_several_subsystems_takes_batches_and_refuses_bad_ones(procs: Processes, router):
+    import zenoh
+
+    from cosim_bus.protocol import (
+        BatchRequest,
+        DescribeReply,
+        DescribeRequest,
+        ErrorReply,
+        StepReply,
+        StepRequest,
+        decode,
+        encode,
+        keys,
+    )
+    from cosim_bus.transport.zenoh_bus import BusOptions, ZenohTransport, open_session, wait_for_subsystems
+
+    procs.start(["serve", "services/lti.py:LTI", "--name", "p", "--name", "q", "--run", "bt", "--connect", router],
+                "pq")
+    with open_session(BusOptions(mode="client", connect=(router,))) as s:
+        assert wait_for_subsystems(s, "bt", ["p", "q"], 20) == {"p", "q"}
+        transport = ZenohTransport(s, "bt", ["p", "q"], timeout=5.0)
+        described = {n: decode(transport.exchange("describe", {n: encode(DescribeRequest(run_id="bt",
+                                                                                          subsystem=n))})[n])
+                     for n in ("p", "q")}
+        assert all(isinstance(d, DescribeReply) and d.batch == "p" for d in described.values())
+        key = keys.sub_batch("bt", "p")
+        for payload in (b"\xff\x00garbage", encode(BatchRequest(run_id="bt", phase="step", requests={"z": b""})),
+                        encode(StepRequest(run_id="bt", step=0, t=0.0, dt=0.1, inputs=[0.0]))):
+            replies = list(s.get(key, payload=payload, timeout=5.0, consolidation=zenoh.ConsolidationMode.NONE))
+            assert len(replies) == 1 and replies[0].ok is not None
+            err = decode(replies[0].ok.payload.to_bytes())
+            assert isinstance(err, ErrorReply) and err.code in ("malformed", "wrong_subsystem", "wrong_kind"), err
+        # still serving: one query steps both, exactly as two single queries would
+        transport.use_batches({"p": "p", "q": "p"})
+        step = {n: encode(StepRequest(run_id="bt", step=0, t=0.0, dt=0.1, inputs=[1.0])) for n in ("p", "q")}
+        before = transport.queries
+        got = transport.exchange("step", step)
+        assert transport.queries - before == 1
+        assert all(isinstance(decode(got[n]), StepReply) and decode(got[n]).step == 0 for n in ("p", "q"))
+        again = transport.exchange("step", {"q": step["q"]})  # one subsystem alone: its own key, from cache
+        assert again["q"] == got["q"]
+        transport.close()

@@ -16,6 +16,8 @@ from hypothesis import strategies as st
 from cosim_bus import PROTOCOL_VERSION
 from cosim_bus.errors import ProtocolError
 from cosim_bus.protocol import (
+    BatchReply,
+    BatchRequest,
     Capabilities,
     DescribeReply,
     DescribeRequest,
@@ -74,6 +76,8 @@ SAMPLES = {
     "top with window": TopRequest(
         run_id="run-1", state=1, points=[[0.0, 0.0]],
         window=WindowSpec(center=[0.0, 0.0], axes=[[1.0, 1.0]], tol=0.5, max_samples=2)),
+    "batch": BatchRequest(run_id="run-1", phase="step", requests={"A": b"\x81\xa4kind\xa4step", "B-2": b""}),
+    "batch_replies": BatchReply(run_id="run-1", replies={"A": b"\x00\xff"}),
     "top_values with window": TopReply(
         run_id="run-1", subsystem="A", state=1, top=[[0.0]],
         window=WindowFit(degree=0, coefficients=[-0.0], error=[0.0], converged=False, samples=1)),

@@ -107,7 +107,8 @@ def test_one_file_per_wire_message_and_one_for_the_system_file():
     assert names == {"describe_request.schema.json", "describe_reply.schema.json", "step_request.schema.json",
                      "step_reply.schema.json", "top_request.schema.json", "top_reply.schema.json",
                      "restore_request.schema.json", "restore_reply.schema.json",
-                     "error_reply.schema.json", "system.schema.json"}
+                     "error_reply.schema.json", "batch_request.schema.json", "batch_reply.schema.json",
+                     "system.schema.json"}
     assert (SCHEMA_DIR / "README.md").is_file()
 
 
@@ -188,7 +189,8 @@ def test_wire_maps_conform_to_their_message_schema(sample):
     wire = msgpack.unpackb(encode(message), raw=False)
     name = {"describe": "describe_request", "description": "describe_reply", "step": "step_request",
             "stepped": "step_reply", "top": "top_request", "top_values": "top_reply",
-            "restore": "restore_request", "restored": "restore_reply", "error": "error_reply"}[message.kind]
+            "restore": "restore_request", "restored": "restore_reply", "error": "error_reply",
+            "batch": "batch_request", "batch_replies": "batch_reply"}[message.kind]
     schema = _committed(f"{name}.schema.json")
     assert conform(wire, schema, schema) == []
     # every field the model has is in the schema, and no other

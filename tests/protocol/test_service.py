@@ -18,6 +18,8 @@ from hypothesis import strategies as st
 from cosim_bus import PROTOCOL_VERSION, Description, Subsystem
 from cosim_bus.numerics.chebyshev import evaluate
 from cosim_bus.protocol import (
+    BatchReply,
+    BatchRequest,
     DescribeReply,
     DescribeRequest,
     ErrorReply,
@@ -29,7 +31,7 @@ from cosim_bus.protocol import (
     decode,
     encode,
 )
-from cosim_bus.runtime.service import SubsystemService
+from cosim_bus.runtime.service import SubsystemService, handle_batch
 
 RUN = "run-1"
 
@@ -384,3 +386,56 @@ def test_a_failure_after_stepping_is_the_answer_to_retries_too():
     assert len(service._sub.calls) == 1
     # the state has moved on: the next step is 1
     assert isinstance(decode(service.handle(_step(1, 0.0))), StepReply)
+
+
+# -- several subsystems of one process: a batch of requests in one query -------------------------------
+def _group(names=("b1", "b2", "b3")) -> dict[str, SubsystemService]:
+    services = {n: SubsystemService(Counting, n, batch=names[0]) for n in names}
+    for n, service in services.items():
+        reply = decode(service.handle(encode(DescribeRequest(run_id=RUN, subsystem=n, parameters={"x0": len(n)}))))
+        assert isinstance(reply, DescribeReply) and reply.batch == names[0]
+    return services
+
+
+def _answer(services):
+    return lambda name, data, phase: services[name].handle(data, expect=phase)
+
+
+def test_a_batch_is_answered_as_its_requests_one_by_one():
+    batched, single = _group(), _group()
+    for k in range(3):
+        requests = {n: _step(k, u=0.25 * (i + 1)) for i, n in enumerate(batched)}
+        reply = decode(handle_batch(encode(BatchRequest(run_id=RUN, phase="step", requests=requests)),
+                                    _answer(batched), batched))
+        assert isinstance(reply, BatchReply) and set(reply.replies) == set(batched)
+        for n, data in requests.items():
+            assert reply.replies[n] == single[n].handle(data, expect="step")  # byte for byte
+    top = {"b2": encode(TopRequest(run_id=RUN, state=3, points=[[0.1], [0.2]]))}
+    reply = decode(handle_batch(encode(BatchRequest(run_id=RUN, phase="top", requests=top)), _answer(batched),
+                                batched))
+    assert decode(reply.replies["b2"]).top == [[-batched["b2"]._sub.x + 0.2], [-batched["b2"]._sub.x + 0.4]]
+
+
+def test_a_request_refused_in_a_batch_is_refused_for_that_subsystem_only():
+    services = _group()
+    requests = {"b1": _step(0), "b2": _step(5)}  # b2: out of order
+    reply = decode(handle_batch(encode(BatchRequest(run_id=RUN, phase="step", requests=requests)),
+                                _answer(services), services))
+    assert isinstance(decode(reply.replies["b1"]), StepReply)
+    assert _error(reply.replies["b2"]).code == "out_of_order"
+
+
+@pytest.mark.parametrize("payload, code, text", [
+    (b"\xc1garbage", "malformed", "not valid msgpack"),
+    (encode(StepRequest(run_id=RUN, step=0, t=0.0, dt=0.1, inputs=[0.5])), "wrong_kind", "serves batch requests"),
+    (encode(BatchRequest(run_id=RUN, phase="step", requests={"b9": b"x"})), "wrong_subsystem",
+     "serves b1, b2, b3, not b9"),
+    (msgpack.packb({"kind": "batch", "run_id": RUN, "phase": "describe", "requests": {"b1": b"x"}}), "schema",
+     "phase"),
+])
+def test_a_bad_batch_gets_an_error_and_nothing_is_answered(payload, code, text):
+    services = _group()
+    answered = []
+    reply = _error(handle_batch(payload, lambda *a: answered.append(a) or b"", services))
+    assert reply.code == code and text in reply.message
+    assert answered == []

@@ -64,7 +64,8 @@ def test_rules_are_an_allow_list_scoped_by_identity():
     subjects = {s["id"]: s for s in section["subjects"]}
     assert subjects["coordinator"]["cert_common_names"] == ["bcc"]
     assert subjects["supplier-A"]["cert_common_names"] == ["A"]
-    queryables = {name: {keys.sub_key(RUN, name, p) for p in keys.PHASES} for name in ("A", "B")}
+    queryables = {name: {keys.sub_key(RUN, name, p) for p in keys.PHASES} | {keys.sub_batch(RUN, name)}
+                  for name in ("A", "B")}
     a = _allowed(section, "supplier-A")
     # A receives only queries for itself, answers only on its keys, and never queries or receives replies
     assert a[("egress", "query")] == queryables["A"]
