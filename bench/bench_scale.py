@@ -77,34 +77,39 @@ def _rss_mb(pid: int) -> float:
 
 
 class _Stopwatch:
-    """Times the coordinator's exchanges (sending and waiting for every reply) and its work between two."""
+    """Times the coordinator's exchanges (from sending a round of requests to the last reply; its own
+    bookkeeping of the previous step runs in between) and its work from the replies to the next requests."""
 
     def __init__(self) -> None:
         self.exchange: list[float] = []
         self.between: list[float] = []
-        self.last = 0.0
-        self.original = zb.ZenohTransport.exchange
+        self.last = self.sent = 0.0
+        self.original = zb.ZenohTransport.send, zb.ZenohTransport.collect
 
     def __enter__(self) -> _Stopwatch:
-        watch, original = self, self.original
+        watch, (send, collect) = self, self.original
 
-        def timed(transport: zb.ZenohTransport, phase: Any, requests: Any) -> dict[str, bytes]:
-            t0 = time.perf_counter()
+        def timed_send(transport: zb.ZenohTransport, phase: Any, requests: Any) -> Any:
+            watch.sent = time.perf_counter()
             if watch.last and phase != "describe":
-                watch.between.append(t0 - watch.last)
-            out = original(transport, phase, requests)
-            watch.last = t1 = time.perf_counter()
-            watch.exchange.append(t1 - t0)
+                watch.between.append(watch.sent - watch.last)
+            return send(transport, phase, requests)
+
+        def timed_collect(transport: zb.ZenohTransport, handle: Any) -> dict[str, bytes]:
+            out = collect(transport, handle)
+            watch.last = time.perf_counter()
+            watch.exchange.append(watch.last - watch.sent)
             return out
 
-        zb.ZenohTransport.exchange = timed  # type: ignore[method-assign]
+        zb.ZenohTransport.send = timed_send  # type: ignore[method-assign]
+        zb.ZenohTransport.collect = timed_collect  # type: ignore[method-assign]
         return self
 
     def __exit__(self, *exc: object) -> None:
-        zb.ZenohTransport.exchange = self.original  # type: ignore[method-assign]
+        zb.ZenohTransport.send, zb.ZenohTransport.collect = self.original  # type: ignore[method-assign]
 
 
-def one(m: int, form: str, steps: int, work: Path) -> dict[str, Any]:
+def one(m: int, form: str, steps: int, work: Path, grouped: bool = False) -> dict[str, Any]:
     path = generate.write(m, work / f"m{m}_{form}.toml", form, t_end=steps * 0.01)
     system = load_system(path)
     load_before = os.getloadavg()[0]
@@ -130,11 +135,13 @@ def one(m: int, form: str, steps: int, work: Path) -> dict[str, Any]:
             marks["rss_self"] = _rss_mb(os.getpid())
 
     with _Stopwatch() as watch:
-        _, bus = run_embedded(system, work / "bus", wait=300, timeout=10.0, on_ready=ready, progress=progress)
+        _, bus = run_embedded(system, work / "bus", wait=300, timeout=10.0, on_ready=ready, progress=progress,
+                              group_by_source=grouped)
     assert bus.status == "completed", bus.message
     n_sub = m + 1
     return {
-        "form": form, "m": m, "subsystems": n_sub, "boundary": len(bus.final_z), "steps": bus.steps,
+        "form": form, "m": m, "subsystems": n_sub, "processes": len(marks["pids"]), "boundary": len(bus.final_z),
+        "steps": bus.steps, "queries_per_step": bus.queries_per_step,
         "memory_ms": 1e3 * mem.loop_s / mem.steps, "zenoh_ms": 1e3 * bus.loop_s / bus.steps,
         "round_trips_per_step": bus.round_trips_per_step, "window_fallbacks": bus.window_fallbacks,
         "between_ms": 1e3 * statistics.median(watch.between),
@@ -149,11 +156,13 @@ def one(m: int, form: str, steps: int, work: Path) -> dict[str, Any]:
     }
 
 
-COLUMNS = [("form", "form", ""), ("m", "m", "d"), ("boundary", "z", "d"), ("memory_ms", "memory ms/step", ".2f"),
-           ("zenoh_ms", "**zenoh ms/step**", ".2f"), ("round_trips_per_step", "round trips/step", ".2f"),
+COLUMNS = [("form", "form", ""), ("m", "m", "d"), ("boundary", "z", "d"), ("processes", "service processes", "d"),
+           ("memory_ms", "memory ms/step", ".2f"), ("zenoh_ms", "**zenoh ms/step**", ".2f"),
+           ("round_trips_per_step", "round trips/step", ".2f"), ("queries_per_step", "bus queries/step", ".2f"),
            ("between_ms", "coordinator work ms", ".2f"), ("exchange_ms", "exchange ms", ".2f"),
            ("coordinator_cpu_ms", "coordinator CPU ms/step", ".2f"),
-           ("services_cpu_ms", "services CPU ms/step", ".2f"), ("per_service_cpu_us", "µs CPU per service", ".0f"),
+           ("services_cpu_ms", "services CPU ms/step", ".2f"),
+           ("per_service_cpu_us", "µs CPU per subsystem", ".0f"),
            ("service_rss_mb", "RSS per service MB", ".0f"), ("services_rss_mb", "RSS all services MB", ".0f"),
            ("startup_s", "start-up s", ".1f"), ("load", "load avg", ".1f")]
 
@@ -171,25 +180,32 @@ def main() -> None:
     ap.add_argument("--forms", nargs="+", choices=["vector", "scalar"], default=["vector", "scalar"])
     ap.add_argument("--steps", type=int, default=300)
     ap.add_argument("--repeat", type=int, default=3, help="runs per row; the fastest over Zenoh is kept")
+    ap.add_argument("--layouts", nargs="+", choices=["per-subsystem", "grouped"],
+                    default=["per-subsystem", "grouped"],
+                    help="one service process per subsystem, or the branches in one (cosim run --group-by-source)")
     ap.add_argument("--write", action="store_true", help="update bench/README.md and bench/scale.json")
     args = ap.parse_args()
     rows = []
-    for form in args.forms:
-        for m in args.ms:
-            tries = []
-            for _ in range(args.repeat):
-                with tempfile.TemporaryDirectory() as tmp:
-                    tries.append(one(m, form, args.steps, Path(tmp)))
-            rows.append(min(tries, key=lambda r: r["zenoh_ms"]))
-            print(f"  {form} m = {m}: {rows[-1]['zenoh_ms']:.2f} ms/step over zenoh", file=sys.stderr, flush=True)
+    for layout in args.layouts:
+        for form in args.forms:
+            for m in args.ms:
+                tries = []
+                for _ in range(args.repeat):
+                    with tempfile.TemporaryDirectory() as tmp:
+                        tries.append(one(m, form, args.steps, Path(tmp), grouped=layout == "grouped"))
+                rows.append(min(tries, key=lambda r: r["zenoh_ms"]))
+                print(f"  {layout} {form} m = {m}: {rows[-1]['zenoh_ms']:.2f} ms/step over zenoh", file=sys.stderr,
+                      flush=True)
     cmd = (f"python bench/bench_scale.py --ms {' '.join(map(str, args.ms))} --forms {' '.join(args.forms)} "
-           f"--steps {args.steps} --repeat {args.repeat}")
+           f"--layouts {' '.join(args.layouts)} --steps {args.steps} --repeat {args.repeat}")
     head = (f"m branches and a current source on one junction, {args.steps} steps of dt = 0.01 s, window "
             f"z-query, n = 5, best of {args.repeat}; {platform.python_implementation()} "
             f"{platform.python_version()}, {os.cpu_count()} cores; 'load avg' is the 1-minute load average "
             "around the kept run (other work on the machine shows there). "
             "vector: m capacitive branches decide the voltage (m boundary variables, an m x m Jacobian); "
-            "scalar: m inductive branches (one boundary variable).")
+            "scalar: m inductive branches (one boundary variable). Service processes: one per subsystem "
+            "(m + 1), or 2 with `--group-by-source` (the m branches in one process, their requests in one "
+            "batch query per step).")
     text = f"{head}\n\n{table(rows)}"
     print(f"$ {cmd}\n\n{text}")
     if args.write:
