@@ -400,6 +400,9 @@ def test_run_time_failure_keeps_every_completed_step(make, status, step, text, z
         pytest.param(lambda: faulty("NaNAfter", {"after": -1}), "diverged", id="nan-at-start"),
         pytest.param(lambda: faulty("FlatAfter", {"after": 3}, alone=True, zquery="exact"), "failed",
                      id="singular"),
+        # the window form with one boundary variable runs its fast loop on floats: the same culprit
+        pytest.param(lambda: faulty("FlatAfter", {"after": 3}, alone=True, zquery="window"), "failed",
+                     id="singular-window"),
         pytest.param(lambda: faulty("Exploding", {"growth": 10.0}, s_limit=1e4), "diverged", id="explodes"),
     ],
 )
