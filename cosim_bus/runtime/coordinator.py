@@ -877,10 +877,17 @@ class _Loop:
                 self.last_dTdz = d
             return s_free + St @ self.T + Sz @ zeta, (self.maps.jacobian(d) if d is not None else None)
 
+        res = self._fast_loop(k, lambda: multirate_update(z, s, J, oracle, self.n, self.eps0, self.s_limit),
+                              lambda: self.last_dTdz if self.last_dTdz is not None else dTdz)
+        return self._finish(k, z, res)
+
+    def _fast_loop(self, k: int, run: Callable[[], Any], dTdz: Callable[[], FloatArray]) -> Any:
+        """Run the fast loop of step k, turning its numerical failures into errors that name the step and,
+        where one can be named, the subsystem (``dTdz`` gives the last dT/dz, for a singular J)."""
         try:
-            res = multirate_update(z, s, J, oracle, self.n, self.eps0, self.s_limit)
+            return run()
         except SingularJacobianError as exc:
-            who = self._culprits_of_singular_J(self.last_dTdz if self.last_dTdz is not None else dTdz)
+            who = self._culprits_of_singular_J(dTdz())
             raise SingularJacobianError(
                 f"{exc}" + (f": y^(q) of subsystem {who} no longer depends on the boundary variables it is "
                             "fed, so no z can satisfy the constraint" if who else ""),
@@ -895,7 +902,6 @@ class _Loop:
         except NumericalError as exc:
             exc.step = k
             raise
-        return self._finish(k, z, res)
 
     def _step_scalar(self, k: int, z: FloatArray, y_links: FloatArray) -> tuple[FloatArray, float]:
         """Point B for one boundary variable with every window in hand: the fast loop on floats."""
@@ -928,28 +934,13 @@ class _Loop:
             value = float((free + St @ self.T + Sz @ zv)[0])
             return value, (float(self.maps.jacobian(d)[0, 0]) if d is not None else None)
 
-        try:
+        def run() -> Any:
             try:
-                res = multirate_update_scalar(z0, s, J, oracle, self.n, self.eps0, self.s_limit)
+                return multirate_update_scalar(z0, s, J, oracle, self.n, self.eps0, self.s_limit)
             finally:
-                self._commit_scalar()
-        except SingularJacobianError as exc:
-            who = self._culprits_of_singular_J(self._scalar_dTdz())
-            raise SingularJacobianError(
-                f"{exc}" + (f": y^(q) of subsystem {who} no longer depends on the boundary variables it is "
-                            "fed, so no z can satisfy the constraint" if who else ""),
-                step=k, subsystem=who or None) from exc
-        except DivergenceError as exc:
-            if exc.subsystem is not None:
-                exc.step = k
-                raise
-            who, share = self._largest_share_of_s()
-            raise DivergenceError(f"{exc}; the largest share of s comes from subsystem {who} ({share:.3g})",
-                                  step=k, subsystem=who) from exc
-        except NumericalError as exc:
-            exc.step = k
-            raise
-        return self._finish(k, z, res)
+                self._commit_scalar()  # T at the last trial z, also for the messages of a failure
+
+        return self._finish(k, z, self._fast_loop(k, run, self._scalar_dTdz))
 
     def _finish(self, k: int, z: FloatArray, res: Any) -> tuple[FloatArray, float]:
         """After the fast loop: the new s, g and y, and the divergence monitor."""
