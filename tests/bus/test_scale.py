@@ -73,8 +73,8 @@ def test_m_branches_over_zenoh_equal_memory(tmp_path):
 
 def test_the_benchmark_measures_a_small_case(tmp_path):
     bench = _module(ROOT / "bench" / "bench_scale.py", "bench_scale_test")
-    row = bench.one(2, "vector", 10, tmp_path)
-    assert row["subsystems"] == 3 and row["boundary"] == 2 and row["steps"] == 10
+    row = bench.one(2, "vector", 60, tmp_path)  # enough steps for the services' CPU to show in /proc's ticks
+    assert row["subsystems"] == 3 and row["boundary"] == 2 and row["steps"] == 60
     assert 0 < row["between_ms"] < row["zenoh_ms"] * 2 and row["services_cpu_ms"] > 0
     assert 10 < row["service_rss_mb"] < 1000
     assert row["form"] in bench.table([row])
