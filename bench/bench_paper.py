@@ -124,7 +124,7 @@ def main() -> None:
     for transport, zquery in (("memory", "exact"), ("memory", "window"), ("zenoh", "exact"), ("zenoh", "window")):
         best = min((one(args.case, transport, zquery, args.steps) for _ in range(args.repeat)),
                    key=lambda r: r["us_per_step"])
-        best["ratio_to_raw_rtt"] = best["us_per_step"] / rtt if transport == "zenoh" else float("nan")
+        best["ratio_to_raw_rtt"] = best["us_per_step"] / rtt if transport == "zenoh" else None
         rows.append({"transport": transport, "zquery": zquery, **best})
     n = load_system(ROOT / "examples" / "paper" / f"{args.case}.toml").config.coordinator.n
     cmd = f"python bench/bench_paper.py --case {args.case} --steps {args.steps} --repeat {args.repeat}"
