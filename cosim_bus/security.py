@@ -198,11 +198,14 @@ def _subject(subject_id: str, identity: str, by: str) -> dict[str, Any]:
 def access_control(runs: Sequence[str], subsystems: Sequence[str], ids: Identities) -> dict[str, Any]:
     """The router's ``access_control`` section (a dict, for :func:`render_json5`) for ``subsystems``.
 
+    Subsystems may share an identity: one supplier serving several parts from one process (``cosim serve
+    --name b1 --name b2 ...``) holds one certificate, and gets the rules of all of them.
+
     Raises
     ------
     ValueError
-        If a run id or subsystem name is not a valid key segment, a list is empty, or two parties share
-        an identity (the rules could then not tell them apart).
+        If a run id or subsystem name is not a valid key segment, a list is empty, or the coordinator, a
+        supplier or a watcher share an identity (the rules could then not tell them apart).
     """
     if not runs or not subsystems:
         raise ValueError("give at least one run and one subsystem")
@@ -210,7 +213,12 @@ def access_control(runs: Sequence[str], subsystems: Sequence[str], ids: Identiti
         keys.check_segment(run, "run id")
     for name in subsystems:
         keys.check_segment(name, "subsystem name")
-    parties = [("the coordinator", ids.coordinator)] + [(f"subsystem {n}", ids.supplier(n)) for n in subsystems]
+    # each supplier's identity with the subsystems it serves, in the order of the system
+    served: dict[str, list[str]] = {}
+    for name in subsystems:
+        served.setdefault(ids.supplier(name), []).append(name)
+    parties = [("the coordinator", ids.coordinator)] + [
+        (f"subsystem{'s' if len(ns) > 1 else ''} {', '.join(ns)}", identity) for identity, ns in served.items()]
     seen: dict[str, str] = {}
     for who, identity in parties:
         if not identity:
@@ -232,22 +240,25 @@ def access_control(runs: Sequence[str], subsystems: Sequence[str], ids: Identiti
             [keys.sub_batch(run, name) for run in runs]
 
     stops = [keys.ctl_stop(run) for run in runs]
-    for name in subsystems:
-        sid = f"supplier-{name}"
-        own = queryables(name)
-        rules += [
+    for identity, names in served.items():
+        sid = f"supplier-{names[0]}"
+        own = [k for name in names for k in queryables(name)]
+        outs_of = [keys.sub_out(run, name) for run in runs for name in names]
+        mine = [
             _rule(f"{sid}-declare", "ingress", ["declare_queryable", "reply"], own),
             _rule(f"{sid}-queries", "egress", ["query"], own),
-            _rule(f"{sid}-token", "ingress", ["liveliness_token"], [keys.sub_alive(run, name) for run in runs]),
-            _rule(f"{sid}-out", "ingress", ["put"], [keys.sub_out(run, name) for run in runs]),
+            _rule(f"{sid}-token", "ingress", ["liveliness_token"],
+                  [keys.sub_alive(run, name) for run in runs for name in names]),
+            _rule(f"{sid}-out", "ingress", ["put"], outs_of),
             # who subscribes to its outputs: without it a publisher may drop its samples at the source
-            _rule(f"{sid}-out-subs", "egress", ["declare_subscriber"], [keys.sub_out(run, name) for run in runs]),
+            _rule(f"{sid}-out-subs", "egress", ["declare_subscriber"], outs_of),
             _rule(f"{sid}-stop-sub", "ingress", ["declare_subscriber"], stops),
             _rule(f"{sid}-stop", "egress", ["put"], stops),
         ]
-        subjects.append(_subject(sid, ids.supplier(name), ids.by))
-        policies.append({"id": sid, "subjects": [sid],
-                         "rules": [r["id"] for r in rules if r["id"].startswith(sid + "-")]})
+        rules += mine
+        subjects.append(_subject(sid, identity, ids.by))
+        # by id, not by prefix: subsystem "A" must not get the rules of a subsystem "A-2"
+        policies.append({"id": sid, "subjects": [sid], "rules": [r["id"] for r in mine]})
 
     every = [k for name in subsystems for k in queryables(name)]
     alive = [keys.sub_alive_all(run) for run in runs]
@@ -280,6 +291,10 @@ def access_control(runs: Sequence[str], subsystems: Sequence[str], ids: Identiti
             subjects.append(_subject(f"watcher-{i + 1}", w, ids.by))
         policies.append({"id": "watchers", "subjects": [f"watcher-{i + 1}" for i in range(len(watchers))],
                          "rules": ["watcher-sub", "watcher-status"]})
+    ids_seen = [r["id"] for r in rules]
+    clash = sorted({i for i in ids_seen if ids_seen.count(i) > 1})
+    if clash:
+        raise ValueError(f"subsystem names give the same rule id twice ({', '.join(clash)}): rename one of them")
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
             "policies": policies}
 

@@ -23,13 +23,29 @@ import pytest
 import zenoh
 
 from cosim_bus.errors import TransportError
-from cosim_bus.protocol import DescribeReply, DescribeRequest, decode, encode, keys
+from cosim_bus.protocol import (
+    BatchRequest,
+    DescribeReply,
+    DescribeRequest,
+    StepReply,
+    StepRequest,
+    decode,
+    encode,
+    keys,
+)
 from cosim_bus.runtime.loader import load_class
 from cosim_bus.runtime.local import run_memory
 from cosim_bus.runtime.results import read_results
 from cosim_bus.runtime.service import SubsystemService
 from cosim_bus.security import Identities, TlsFiles, access_control
-from cosim_bus.transport.zenoh_bus import BusOptions, ServiceHost, open_session, wait_for_subsystems
+from cosim_bus.transport.zenoh_bus import (
+    BatchHost,
+    BusOptions,
+    ServiceHost,
+    ZenohTransport,
+    open_session,
+    wait_for_subsystems,
+)
 
 from ..bus.conftest import COSIM, ROOT, Processes, cosim, free_port
 from ..conftest import paper_system
@@ -86,14 +102,35 @@ def test_rules_are_an_allow_list_scoped_by_identity():
 def test_identities_must_be_distinct_and_names_valid():
     with pytest.raises(ValueError, match="share the identity 'A'"):
         access_control([RUN], ["A", "B"], Identities(coordinator="A"))
-    with pytest.raises(ValueError, match="share the identity 'x'"):
-        access_control([RUN], ["A", "B"], Identities(suppliers={"A": "x", "B": "x"}))
+    with pytest.raises(ValueError, match="subsystems A, B and the coordinator share the identity 'x'"):
+        access_control([RUN], ["A", "B"], Identities(coordinator="x", suppliers={"A": "x", "B": "x"}))
     with pytest.raises(ValueError, match="run id"):
         access_control(["a/b"], ["A"], Identities())
     users = access_control([RUN], ["A"], Identities(by="username"))
     assert all("usernames" in s and "cert_common_names" not in s for s in users["subjects"])
     both = access_control([RUN], ["A"], Identities(by="both"))
     assert all("usernames" in s and "cert_common_names" in s for s in both["subjects"])
+
+
+def test_one_supplier_may_serve_several_subsystems_under_one_identity():
+    """Parts served by one process (one certificate): one subject with the rules of all of them."""
+    section = access_control([RUN], ["A", "b1", "b2"], Identities(suppliers={"b1": "acme", "b2": "acme"}))
+    subjects = {s["id"]: s for s in section["subjects"]}
+    assert set(subjects) == {"supplier-A", "supplier-b1", "coordinator"}
+    assert subjects["supplier-b1"]["cert_common_names"] == ["acme"]
+    acme = _allowed(section, "supplier-b1")
+    both = {k for n in ("b1", "b2") for k in [*(keys.sub_key(RUN, n, p) for p in keys.PHASES), keys.sub_batch(RUN, n)]}
+    assert acme[("egress", "query")] == acme[("ingress", "declare_queryable")] == both
+    assert acme[("ingress", "liveliness_token")] == {keys.sub_alive(RUN, "b1"), keys.sub_alive(RUN, "b2")}
+    assert not any("/sub/A/" in k for keys_ in acme.values() for k in keys_)
+
+
+def test_a_policy_holds_its_own_rules_only():
+    """Rules are listed by id: subsystem "A" does not get the rules of a subsystem "A-2"."""
+    section = access_control([RUN], ["A", "A-2"], Identities())
+    a = _allowed(section, "supplier-A")
+    assert not any("/sub/A-2/" in k for keys_ in a.values() for k in keys_)
+    assert keys.sub_key(RUN, "A-2", "step") in _allowed(section, "supplier-A-2")[("egress", "query")]
 
 
 def test_cosim_acl_writes_a_router_configuration(tmp_path):
@@ -233,3 +270,39 @@ def test_user_names_as_identities(tmp_path):
         assert [r for r in m.get("cosim/**", payload=request, timeout=1.0) if r.ok is not None] == []
     with open_session(router), pytest.raises(TransportError, match="cannot open a Zenoh session"):
         open_session(client("A", "wrong"))
+
+
+def test_a_supplier_serving_two_parts_under_one_identity_is_batched_and_private(tmp_path):
+    """One user name for a process serving b1 and b2: the coordinator steps both in one batch query through
+    the access control; another identity reaches neither the parts nor the batch key."""
+    users = tmp_path / "users.txt"
+    users.write_text("coordinator:c-pass\nacme:a-pass\nmallory:m-pass\n")
+    locator = f"tcp/127.0.0.1:{free_port()}"
+    section = access_control([RUN], ["b1", "b2"], Identities(suppliers={"b1": "acme", "b2": "acme"}, by="username"))
+    router = BusOptions(mode="router", listen=(locator,), extra=(
+        ("transport/auth/usrpwd/dictionary_file", str(users)), *((f"access_control/{k}", v) for k, v in
+                                                                 section.items())))
+
+    def client(user: str, password: str) -> BusOptions:
+        return BusOptions(mode="client", connect=(locator,), extra=(("transport/auth/usrpwd/user", user),
+                                                                    ("transport/auth/usrpwd/password", password)))
+
+    lti = load_class("services/lti.py:LTI", ROOT)
+    services = [SubsystemService(lti, n, batch="b1") for n in ("b1", "b2")]
+    with open_session(router), open_session(client("acme", "a-pass")) as acme, \
+            open_session(client("coordinator", "c-pass")) as bcc, open_session(client("mallory", "m-pass")) as m:
+        hosts = [ServiceHost(acme, s, RUN) for s in services]
+        with BatchHost(acme, hosts, RUN), hosts[0], hosts[1]:
+            assert wait_for_subsystems(bcc, RUN, ["b1", "b2"], 10) == {"b1", "b2"}
+            transport = ZenohTransport(bcc, RUN, ["b1", "b2"], timeout=5.0)
+            for n in ("b1", "b2"):
+                reply = decode(transport.exchange("describe", {n: encode(DescribeRequest(run_id=RUN, subsystem=n))})[n])
+                assert isinstance(reply, DescribeReply) and reply.batch == "b1"
+            transport.use_batches({"b1": "b1", "b2": "b1"})
+            step = {n: encode(StepRequest(run_id=RUN, step=0, t=0.0, dt=0.1, inputs=[1.0])) for n in ("b1", "b2")}
+            got = transport.exchange("step", step)
+            assert transport.queries == 3 and all(isinstance(decode(got[n]), StepReply) for n in got)
+            transport.close()
+            batch = encode(BatchRequest(run_id=RUN, phase="step", requests=step))
+            for key in (keys.sub_batch(RUN, "b1"), keys.sub_key(RUN, "b2", "describe"), "cosim/**"):
+                assert [r for r in m.get(key, payload=batch, timeout=1.0) if r.ok is not None] == [], key
