@@ -156,20 +156,19 @@ class ServiceHost:
 
         def on_query(query: zenoh.Query) -> None:
             payload = query.payload.to_bytes() if query.payload is not None else b""
-            with self._lock:
-                reply = self.service.handle(payload, expect=phase)
+            reply = self.answer(payload, phase)
             query.reply(key, reply)
             query.drop()
-            self.published(phase, reply)
+            self.publish(phase, reply)
 
         return on_query
 
     def answer(self, payload: bytes, phase: str) -> bytes:
-        """Answer one request of a batch (:class:`BatchHost`), as this subsystem's own queryable would."""
+        """Answer one request, from this subsystem's own queryable or from a batch (:class:`BatchHost`)."""
         with self._lock:
             return self.service.handle(payload, expect=phase)
 
-    def published(self, phase: str, reply: bytes) -> None:
+    def publish(self, phase: str, reply: bytes) -> None:
         """After a step reply went out: publish it on the subsystem's output key."""
         if phase == "step" and self._publisher is not None:
             self._publisher.put(reply)
@@ -222,7 +221,7 @@ class BatchHost:
         query.reply(self.key, handle_batch(payload, answer, self.hosts))
         query.drop()
         for name, phase, reply in answered:
-            self.hosts[name].published(phase, reply)
+            self.hosts[name].publish(phase, reply)
 
 
 class ZenohTransport:

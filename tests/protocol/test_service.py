@@ -439,3 +439,18 @@ def test_a_bad_batch_gets_an_error_and_nothing_is_answered(payload, code, text):
     reply = _error(handle_batch(payload, lambda *a: answered.append(a) or b"", services))
     assert reply.code == code and text in reply.message
     assert answered == []
+
+
+class NoTop(Counting):
+    """Breaks rule 5: top() has no value for its output."""
+
+    def top(self, u: Mapping[str, float]) -> dict[str, float]:
+        return {"x": 0.0}
+
+
+@pytest.mark.parametrize("window", [None, WindowSpec(center=[0.5], axes=[[0.25]], tol=1e-8, max_samples=17)])
+def test_a_top_without_its_output_is_named_at_points_and_in_windows(window):
+    service = _service(NoTop)
+    points = [] if window is not None else [[0.5]]
+    err = _error(service.handle(_step(0, points=points, window=window), expect="step"))
+    assert err.code == "bad_values" and "top() returned no value for 'y'" in err.message
