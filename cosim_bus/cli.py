@@ -401,7 +401,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("run", help="run a system: router, one process per subsystem and the coordinator here")
     system_flags(p)
     p.add_argument("--group-by-source", action="store_true",
-                   help="one service process per source instead of per subsystem (many identical parts)")
+                   help="one service process per source instead of per subsystem (many identical parts); "
+                        "their requests then go in one query per process and step")
     p.add_argument("--transport", choices=["zenoh", "memory"], default="zenoh",
                    help="zenoh: every subsystem its own process on a local bus (default); "
                         "memory: every subsystem in this process")
@@ -418,7 +419,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("target", metavar="TARGET", help="path/to/file.py:Class or package.module:Class")
     p.add_argument("--name", required=True, action="append", metavar="NAME",
                    help="the subsystem's name in the system file; repeat it to serve several instances of the "
-                        "class from this one process")
+                        "class from this one process (the coordinator then sends their step requests in one query)")
     p.add_argument("--run", default="default", metavar="RUN", help="run id to serve (default: default)")
     p.add_argument("--no-publish", action="store_true", help="do not publish outputs after each step")
     p.add_argument("--state-dir", metavar="DIR", help="keep checkpoints here (for a class that can save and "
