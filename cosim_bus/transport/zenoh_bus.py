@@ -159,7 +159,7 @@ class ServiceHost:
             reply = self.answer(payload, phase)
             query.reply(key, reply)
             query.drop()
-            self.publish(phase, reply)
+            self.publish_reply(phase, reply)
 
         return on_query
 
@@ -168,7 +168,7 @@ class ServiceHost:
         with self._lock:
             return self.service.handle(payload, expect=phase)
 
-    def publish(self, phase: str, reply: bytes) -> None:
+    def publish_reply(self, phase: str, reply: bytes) -> None:
         """After a step reply went out: publish it on the subsystem's output key."""
         if phase == "step" and self._publisher is not None:
             self._publisher.put(reply)
@@ -221,7 +221,7 @@ class BatchHost:
         query.reply(self.key, handle_batch(payload, answer, self.hosts))
         query.drop()
         for name, phase, reply in answered:
-            self.hosts[name].publish(phase, reply)
+            self.hosts[name].publish_reply(phase, reply)
 
 
 class ZenohTransport:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -211,6 +212,10 @@ def test_a_process_serving_several_subsystems_takes_batches_and_refuses_bad_ones
             assert len(replies) == 1 and replies[0].ok is not None
             err = decode(replies[0].ok.payload.to_bytes())
             assert isinstance(err, ErrorReply) and err.code in ("malformed", "wrong_subsystem", "wrong_kind"), err
+        # every step reply is also published on the subsystem's output key, batched or not
+        published: list[tuple[str, bytes]] = []
+        outputs = s.declare_subscriber(keys.run_prefix("bt") + "/sub/*/out", lambda sample: published.append(
+            (str(sample.key_expr), sample.payload.to_bytes())))
         # still serving: one query steps both, exactly as two single queries would
         transport.use_batches({"p": "p", "q": "p"})
         step = {n: encode(StepRequest(run_id="bt", step=0, t=0.0, dt=0.1, inputs=[1.0])) for n in ("p", "q")}
@@ -220,4 +225,10 @@ def test_a_process_serving_several_subsystems_takes_batches_and_refuses_bad_ones
         assert all(isinstance(decode(got[n]), StepReply) and decode(got[n]).step == 0 for n in ("p", "q"))
         again = transport.exchange("step", {"q": step["q"]})  # one subsystem alone: its own key, from cache
         assert again["q"] == got["q"]
+        deadline = time.monotonic() + 5
+        while len(published) < 3 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        outputs.undeclare()
+        assert sorted(published) == sorted([(keys.sub_out("bt", "p"), got["p"]), (keys.sub_out("bt", "q"), got["q"]),
+                                            (keys.sub_out("bt", "q"), got["q"])])
         transport.close()
