@@ -21,29 +21,14 @@ import tempfile
 import time
 from pathlib import Path
 
+import procstat
+
 from cosim_bus.config import load_system
 from cosim_bus.runtime.distributed import free_port, run_embedded
 from cosim_bus.runtime.local import run_memory
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
-
-
-def cpu_seconds() -> float:
-    """CPU time (user + system) of this process and its live children, from /proc (nan elsewhere)."""
-    try:
-        pids = [os.getpid()]
-        for task in os.listdir("/proc/self/task"):
-            with open(f"/proc/self/task/{task}/children") as f:
-                pids += [int(p) for p in f.read().split()]
-        total = 0
-        for pid in pids:
-            with open(f"/proc/{pid}/stat") as f:
-                fields = f.read().rsplit(")", 1)[1].split()
-            total += int(fields[11]) + int(fields[12])
-        return total / os.sysconf("SC_CLK_TCK")
-    except (OSError, ValueError):
-        return float("nan")
 
 
 def raw_fanout_rtt(samples: int = 3000) -> tuple[float, float]:
@@ -73,14 +58,14 @@ def raw_fanout_rtt(samples: int = 3000) -> tuple[float, float]:
         cpu0 = 0.0
         for i in range(samples + 300):
             if i == 300:
-                cpu0 = cpu_seconds()
+                cpu0 = procstat.cpu_all()
             t0 = time.perf_counter()
             pending = [q.get(payload=payload) for q in queriers]
             got = sum(1 for h in pending for r in h if r.ok is not None)
             if got != 2:
                 raise RuntimeError(f"echo round {i}: {got} replies")
             times.append(time.perf_counter() - t0)
-        cpu = (cpu_seconds() - cpu0) / samples * 1e6
+        cpu = (procstat.cpu_all() - cpu0) / samples * 1e6
         return statistics.median(times[300:]) * 1e6, cpu
     finally:
         for p in procs:
@@ -98,7 +83,7 @@ def one(case: str, transport: str, zquery: str, steps: int) -> dict[str, float]:
 
     def progress(done: int, total: int) -> None:  # CPU of every process over the steps, start-up left out
         if done in (1, total):
-            cpu[done] = cpu_seconds()
+            cpu[done] = procstat.cpu_all()
 
     with tempfile.TemporaryDirectory() as tmp:
         if transport == "memory":

@@ -24,6 +24,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+import procstat
+
 import cosim_bus.transport.zenoh_bus as zb
 from cosim_bus.config import load_system
 from cosim_bus.runtime.distributed import run_embedded
@@ -31,7 +33,6 @@ from cosim_bus.runtime.local import run_memory
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
-TICK = os.sysconf("SC_CLK_TCK")
 
 
 def _load_generator() -> Any:
@@ -45,35 +46,6 @@ def _load_generator() -> Any:
 
 
 generate = _load_generator()
-
-
-def _children() -> list[int]:
-    """PIDs of this process's children (the service processes of an embedded run)."""
-    me, out = os.getpid(), []
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                with open(f"/proc/{entry}/stat") as f:
-                    fields = f.read().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            if int(fields[1]) == me:
-                out.append(int(entry))
-    return out
-
-
-def _cpu(pid: int | str = "self") -> float:
-    with open(f"/proc/{pid}/stat") as f:
-        fields = f.read().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / TICK
-
-
-def _rss_mb(pid: int) -> float:
-    with open(f"/proc/{pid}/status") as f:
-        for line in f:
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024
-    return 0.0
 
 
 class _Stopwatch:
@@ -120,19 +92,19 @@ def one(m: int, form: str, steps: int, work: Path, grouped: bool = False) -> dic
 
     def ready(_co: Any) -> None:
         marks["ready"] = time.perf_counter() - t_start
-        kids = _children()
+        kids = procstat.children()
         marks["pids"] = kids
-        marks["cpu0"] = sum(_cpu(p) for p in kids)
-        marks["self0"] = _cpu()
+        marks["cpu0"] = sum(procstat.cpu(p) for p in kids)
+        marks["self0"] = procstat.cpu()
 
     def progress(done: int, total: int) -> None:
         if done == total:
             kids = marks["pids"]
-            marks["cpu1"] = sum(_cpu(p) for p in kids)
-            marks["self1"] = _cpu()
-            rss = [_rss_mb(p) for p in kids]
+            marks["cpu1"] = sum(procstat.cpu(p) for p in kids)
+            marks["self1"] = procstat.cpu()
+            rss = [procstat.rss_mb(p) for p in kids]
             marks["rss_max"], marks["rss_sum"] = max(rss), sum(rss)
-            marks["rss_self"] = _rss_mb(os.getpid())
+            marks["rss_self"] = procstat.rss_mb(os.getpid())
 
     with _Stopwatch() as watch:
         _, bus = run_embedded(system, work / "bus", wait=300, timeout=10.0, on_ready=ready, progress=progress,

@@ -1,10 +1,13 @@
 """``cosim serve`` with a stopwatch around every request: prints the median handling time at exit.
 
-    python bench/timed_service.py TARGET NAME RUN LOCATOR
+    python bench/timed_service.py TARGET NAME RUN LOCATOR [PATH=JSON ...]
+
+Each PATH=JSON sets a Zenoh configuration value of its session (as breakdown.py's --zenoh).
 """
 
 from __future__ import annotations
 
+import json
 import statistics
 import sys
 import time
@@ -29,8 +32,9 @@ class TimedService(SubsystemService):
 
 if __name__ == "__main__":
     target, name, run, locator = sys.argv[1:5]
+    extra = tuple((path, json.loads(value)) for path, _, value in (a.partition("=") for a in sys.argv[5:]))
     service = TimedService(load_class(target, Path.cwd()), name)
-    with open_session(BusOptions(mode="client", connect=(locator,), retry=10.0)) as s, \
+    with open_session(BusOptions(mode="client", connect=(locator,), retry=10.0, extra=extra)) as s, \
             ServiceHost(s, service, run) as host:
         host.wait(600)
     print(f"{name}: {len(service.times)} requests, median {statistics.median(service.times[100:]) * 1e6:.0f} µs "

@@ -27,13 +27,16 @@ def paper_system(case: str, *overrides: str):
 
 
 def load_script(path: Path, name: str) -> ModuleType:
-    """Import a script of examples/ (not a package) from its path, leaving no bytecode in the repository."""
+    """Import a script of examples/ or bench/ (not a package) from its path, leaving no bytecode in the
+    repository; its folder is importable while it loads, as when it runs as a script."""
     spec = importlib.util.spec_from_file_location(name, path)
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     dont_write, sys.dont_write_bytecode = sys.dont_write_bytecode, True
+    sys.path.insert(0, str(path.parent))
     try:
         spec.loader.exec_module(module)
     finally:
+        sys.path.remove(str(path.parent))
         sys.dont_write_bytecode = dont_write
     return module

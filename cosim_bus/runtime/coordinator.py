@@ -805,9 +805,9 @@ class _Loop:
         in the same round trip, or fit a window around it.
         """
         y = self.y
-        h = fd_steps(z, self.fd)
         windowed, early = self.windowed_names, self.early_names
-        w = self._halfwidths(z) if windowed else z  # (z as a placeholder: no window is asked for)
+        h = fd_steps(z, self.fd) if early else z  # (placeholders: no stencil is asked for ...)
+        w = self._halfwidths(z) if windowed else z  # (... or no window)
         requests = {}
         t = k * self.dt
         for sp in self.plan.subsystems:
@@ -838,19 +838,19 @@ class _Loop:
                 self._check_finite(np.asarray(flat, dtype=float), sp, "outputs and their derivatives", k)
             self.d[sp.d_slice] = flat
         # B: s and J at (x_{k+1}, z_k), then n fast iterations
-        dTdz = np.zeros((len(self.T), len(z)))
-        later = []
-        for sp in self.queried:
-            rep = replies[sp.name]
-            if sp.name in early:
-                self._absorb(sp, rep.top, rep.jacobian, True, h, dTdz, k)
-            elif not (sp.name in windowed and self._take_window(sp, rep.window, z, w, k)):
-                later.append(sp)
+        # those not answered at z_k by the step reply (no window, or one that did not fit) are queried exactly
+        later = [sp for sp in self.queried if sp.name not in early and not (
+            sp.name in windowed and self._take_window(sp, replies[sp.name].window, z, w, k))]
         y_links = self._outputs()
         if self.scalar and not later:
             return self._step_scalar(k, z, y_links)
+        dTdz = np.zeros((len(self.T), len(z)))
+        late_names = {sp.name for sp in later}
         for sp in self.queried:
-            if sp.name in windowed and sp not in later:
+            if sp.name in early:
+                rep = replies[sp.name]
+                self._absorb(sp, rep.top, rep.jacobian, True, h, dTdz, k)
+            elif sp.name not in late_names:
                 self._from_window(sp, z, dTdz)
         if later:
             if windowed:

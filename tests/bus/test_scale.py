@@ -8,8 +8,6 @@ the in-memory run. bench/bench_scale.py takes m up to 32.
 
 from __future__ import annotations
 
-import importlib.util
-
 import numpy as np
 import pytest
 
@@ -17,18 +15,10 @@ from cosim_bus.config import load_system
 from cosim_bus.runtime.local import memory_coordinator, run_memory
 from cosim_bus.runtime.results import read_results
 
+from ..conftest import load_script
 from .conftest import ROOT, cosim
 
-
-def _module(path, name):
-    spec = importlib.util.spec_from_file_location(name, path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-generate = _module(ROOT / "examples" / "scale" / "generate.py", "scale_generate_test")
+generate = load_script(ROOT / "examples" / "scale" / "generate.py", "scale_generate_test")
 
 
 @pytest.mark.parametrize("m", [2, 5, 16])
@@ -72,7 +62,7 @@ def test_m_branches_over_zenoh_equal_memory(tmp_path):
 
 
 def test_the_benchmark_measures_a_small_case(tmp_path):
-    bench = _module(ROOT / "bench" / "bench_scale.py", "bench_scale_test")
+    bench = load_script(ROOT / "bench" / "bench_scale.py", "bench_scale_test")
     row = bench.one(2, "vector", 60, tmp_path)  # enough steps for the services' CPU to show in /proc's ticks
     assert row["subsystems"] == 3 and row["boundary"] == 2 and row["steps"] == 60
     assert 0 < row["between_ms"] < row["zenoh_ms"] * 2 and row["services_cpu_ms"] > 0

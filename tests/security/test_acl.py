@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import subprocess
 import threading
+from typing import Any
 
 import numpy as np
 import pytest
@@ -246,12 +247,12 @@ def test_only_the_coordinator_reaches_a_supplier(procs: Processes, pki: PKI, tmp
                                   np.array(read_results(tmp_path / "memory" / "results.csv")[1]))
 
 
-def test_user_names_as_identities(tmp_path):
-    """Zenoh's user/password authentication instead of certificates: the same rules, matched by user name."""
+def _password_bus(tmp_path, supplier: str, section: dict) -> tuple[BusOptions, Any]:
+    """A router with user/password authentication and ``section`` as its access control, and a function
+    giving a client's options; the users are the coordinator, ``supplier`` and mallory."""
     users = tmp_path / "users.txt"
-    users.write_text("coordinator:c-pass\nA:a-pass\nmallory:m-pass\n")
+    users.write_text(f"coordinator:c-pass\n{supplier}:a-pass\nmallory:m-pass\n")
     locator = f"tcp/127.0.0.1:{free_port()}"
-    section = access_control([RUN], ["A"], Identities(by="username"))
     router = BusOptions(mode="router", listen=(locator,), extra=(
         ("transport/auth/usrpwd/dictionary_file", str(users)), *((f"access_control/{k}", v) for k, v in
                                                                  section.items())))
@@ -259,6 +260,13 @@ def test_user_names_as_identities(tmp_path):
     def client(user: str, password: str) -> BusOptions:
         return BusOptions(mode="client", connect=(locator,), extra=(("transport/auth/usrpwd/user", user),
                                                                     ("transport/auth/usrpwd/password", password)))
+
+    return router, client
+
+
+def test_user_names_as_identities(tmp_path):
+    """Zenoh's user/password authentication instead of certificates: the same rules, matched by user name."""
+    router, client = _password_bus(tmp_path, "A", access_control([RUN], ["A"], Identities(by="username")))
 
     request = encode(DescribeRequest(run_id=RUN, subsystem="A"))
     service = SubsystemService(load_class("services/paper_a.py:SubsystemA", ROOT), "A")
@@ -275,17 +283,8 @@ def test_user_names_as_identities(tmp_path):
 def test_a_supplier_serving_two_parts_under_one_identity_is_batched_and_private(tmp_path):
     """One user name for a process serving b1 and b2: the coordinator steps both in one batch query through
     the access control; another identity reaches neither the parts nor the batch key."""
-    users = tmp_path / "users.txt"
-    users.write_text("coordinator:c-pass\nacme:a-pass\nmallory:m-pass\n")
-    locator = f"tcp/127.0.0.1:{free_port()}"
-    section = access_control([RUN], ["b1", "b2"], Identities(suppliers={"b1": "acme", "b2": "acme"}, by="username"))
-    router = BusOptions(mode="router", listen=(locator,), extra=(
-        ("transport/auth/usrpwd/dictionary_file", str(users)), *((f"access_control/{k}", v) for k, v in
-                                                                 section.items())))
-
-    def client(user: str, password: str) -> BusOptions:
-        return BusOptions(mode="client", connect=(locator,), extra=(("transport/auth/usrpwd/user", user),
-                                                                    ("transport/auth/usrpwd/password", password)))
+    router, client = _password_bus(tmp_path, "acme", access_control(
+        [RUN], ["b1", "b2"], Identities(suppliers={"b1": "acme", "b2": "acme"}, by="username")))
 
     lti = load_class("services/lti.py:LTI", ROOT)
     services = [SubsystemService(lti, n, batch="b1") for n in ("b1", "b2")]
