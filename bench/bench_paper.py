@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 
 import procstat
+from echo_service import burn
 
 from cosim_bus.config import load_system
 from cosim_bus.runtime.distributed import free_port, run_embedded
@@ -31,9 +32,12 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 
 
-def raw_fanout_rtt(samples: int = 3000) -> tuple[float, float]:
+def raw_fanout_rtt(samples: int = 3000, service_burn: int = 0, coordinator_burn: int = 0) -> tuple[float, float]:
     """Median µs of one round of concurrent gets to two bare queryables (same topology as cosim run), and
-    the CPU µs one round costs in all three processes."""
+    the CPU µs one round costs in all three processes.
+
+    With ``service_burn`` the queryables run that many iterations of ``echo_service.burn`` before replying,
+    with ``coordinator_burn`` this process runs them after each round (stand-ins for the work of a step)."""
     import zenoh
 
     from cosim_bus.transport.zenoh_bus import BusOptions, open_session, wait_for_subsystems
@@ -41,7 +45,8 @@ def raw_fanout_rtt(samples: int = 3000) -> tuple[float, float]:
     locator = f"tcp/127.0.0.1:{free_port()}"
     session = open_session(BusOptions(mode="router", listen=(locator,)))
     keys = ["cosim/bench/sub/A/echo", "cosim/bench/sub/B/echo"]
-    procs = [subprocess.Popen([sys.executable, str(HERE / "echo_service.py"), k, locator]) for k in keys]
+    procs = [subprocess.Popen([sys.executable, str(HERE / "echo_service.py"), k, locator, str(service_burn)])
+             for k in keys]
     try:
         deadline = time.monotonic() + 20
         while time.monotonic() < deadline:
@@ -64,6 +69,8 @@ def raw_fanout_rtt(samples: int = 3000) -> tuple[float, float]:
             got = sum(1 for h in pending for r in h if r.ok is not None)
             if got != 2:
                 raise RuntimeError(f"echo round {i}: {got} replies")
+            if coordinator_burn:
+                burn(coordinator_burn)
             times.append(time.perf_counter() - t0)
         cpu = (procstat.cpu_all() - cpu0) / samples * 1e6
         return statistics.median(times[300:]) * 1e6, cpu

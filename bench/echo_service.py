@@ -1,7 +1,8 @@
 """A bare Zenoh queryable that answers every query with its payload: the raw round-trip baseline.
 
-Run as ``python bench/echo_service.py KEY LOCATOR``; it joins the bus the same way ``cosim serve`` does
-(client mode, multicast scouting off) and stays until terminated.
+Run as ``python bench/echo_service.py KEY LOCATOR [BURN]``; it joins the bus the same way ``cosim serve``
+does (client mode, multicast scouting off) and stays until terminated. With BURN > 0 it runs
+:func:`burn` (BURN iterations of plain Python) before each reply: a stand-in for a service's own work.
 """
 
 from __future__ import annotations
@@ -13,7 +14,17 @@ import threading
 from cosim_bus.transport.zenoh_bus import BusOptions, open_session
 
 
-def main(key: str, locator: str) -> None:
+def burn(iterations: int) -> float:
+    """A fixed amount of plain Python work (arithmetic and a small dict), as interpreted code does it."""
+    seen: dict[int, float] = {}
+    total = 0.0
+    for i in range(iterations):
+        total += i * 0.5
+        seen[i & 15] = total
+    return total
+
+
+def main(key: str, locator: str, iterations: int = 0) -> None:
     import zenoh
 
     stop = threading.Event()
@@ -21,6 +32,8 @@ def main(key: str, locator: str) -> None:
     with open_session(BusOptions(mode="client", connect=(locator,), retry=10.0)) as session:
 
         def on_query(query: zenoh.Query) -> None:
+            if iterations:
+                burn(iterations)
             query.reply(key, query.payload.to_bytes() if query.payload is not None else b"")
             query.drop()
 
@@ -31,4 +44,4 @@ def main(key: str, locator: str) -> None:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1], sys.argv[2])
+    main(sys.argv[1], sys.argv[2], int(sys.argv[3]) if len(sys.argv) > 3 else 0)
