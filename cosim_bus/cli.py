@@ -246,7 +246,7 @@ def cmd_watch(args: argparse.Namespace) -> int:
     import signal
     import threading
 
-    from .transport.zenoh_bus import open_session, watch_run
+    from .transport.zenoh_bus import linked, open_session, watch_run
 
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
@@ -276,14 +276,23 @@ def cmd_watch(args: argparse.Namespace) -> int:
             for r in rows:
                 print("  ".join("n/a" if v is None else f"{v:.6g}" for v in r), flush=True)
 
-    with open_session(_bus(args)) as session:
+    bus = _bus(args)
+    with open_session(bus) as session:
         subs = watch_run(session, args.run, on_status, on_rows)
         print(f"cosim watch: run {args.run!r}; waiting for status ...", flush=True)
-        deadline = None if args.timeout is None else time.monotonic() + args.timeout
+        started = time.monotonic()
+        deadline = None if args.timeout is None else started + args.timeout
+        alone = False  # told that nothing is reachable, not yet that it is
         while not stop.wait(0.2):
-            if deadline is not None and time.monotonic() > deadline:
+            now = time.monotonic()
+            if deadline is not None and now > deadline:
                 print("cosim watch: timeout", flush=True)
                 break
+            if bus.connect and now - started > 2.0 and alone == linked(session):
+                alone = not alone
+                print(f"cosim watch: nothing reachable at {', '.join(bus.connect)} yet; is a router running "
+                      f"there (cosim router --listen {bus.connect[0]})?" if alone else
+                      f"cosim watch: connected to {', '.join(bus.connect)}", flush=True)
         for s in subs:
             s.undeclare()
     return 0

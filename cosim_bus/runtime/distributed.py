@@ -13,7 +13,7 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from contextlib import ExitStack
 from dataclasses import replace
 from pathlib import Path
@@ -27,6 +27,7 @@ from ..transport.zenoh_bus import (
     RunMonitor,
     ServiceHost,
     ZenohTransport,
+    linked,
     open_session,
     send_stop,
     wait_for_subsystems,
@@ -120,16 +121,12 @@ def coordinate(system: SystemFile, bus: BusOptions, run_id: str, out_dir: Path, 
     try:
         if own:
             report(f"  joined the bus ({bus.describe()}); looking for {', '.join(names)} on run {run_id!r}")
-        found = wait_for_subsystems(session, run_id, names, wait, report, abort=abort)
+        found = wait_for_subsystems(session, run_id, names, wait, report, abort=abort, endpoints=bus.connect)
         missing = [n for n in names if n not in found]
         if missing:
-            hints = "; ".join(
-                f"cosim serve {system.config.subsystem(n).source} --name {n} --run {run_id}"
-                + (f" --connect {bus.connect[0]}" if bus.connect else "") for n in missing)
-            raise SubsystemUnavailable(
-                f"subsystem{'s' if len(missing) > 1 else ''} {', '.join(missing)} not found on run {run_id!r} "
-                f"after {wait:g} s (found: {', '.join(sorted(found)) or 'none'}). Start "
-                f"{'them' if len(missing) > 1 else 'it'} with: {hints}", subsystem=missing[0])
+            raise SubsystemUnavailable(_missing_message(system, bus, run_id, missing, found, wait,
+                                                        alone=bool(bus.connect) and not linked(session)),
+                                       subsystem=missing[0])
         transport = ZenohTransport(session, run_id, names, timeout, is_router=bus.mode == "router")
         co = Coordinator(system.config, transport, run_id=run_id, transport_name="zenoh", faults=faults,
                          report=report)
@@ -164,6 +161,34 @@ def free_port(host: str = "127.0.0.1") -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind((host, 0))
         return int(s.getsockname()[1])
+
+
+def _missing_message(system: SystemFile, bus: BusOptions, run_id: str, missing: Sequence[str],
+                     found: Iterable[str], wait: float, alone: bool) -> str:
+    """What to do about subsystems not found before step 0: the commands that start them, runnable from
+    here; first the router, when the session reached nothing at the locators it was given."""
+    connect = f" --connect {bus.connect[0]}" if bus.connect else ""
+    hints = "; ".join(f"cosim serve {_target_from_here(system.config.subsystem(n).source, system.base_dir)} "
+                      f"--name {n} --run {run_id}{connect}" for n in missing)
+    text = (f"subsystem{'s' if len(missing) > 1 else ''} {', '.join(missing)} not found on run {run_id!r} "
+            f"after {wait:g} s (found: {', '.join(sorted(found)) or 'none'}).")
+    if alone:
+        text += (f" Nothing was reachable at {', '.join(bus.connect)}: start a router there first "
+                 f"(cosim router --listen {bus.connect[0]}), or check the address.")
+    return f"{text} Start {'them' if len(missing) > 1 else 'it'} with: {hints}"
+
+
+def _target_from_here(source: str, base_dir: Path) -> str:
+    """A subsystem's source as ``cosim serve`` takes it from the current directory (a file path in the
+    system file is relative to the file)."""
+    target = _absolute_target(source, base_dir)
+    location, _, cls = target.rpartition(":")
+    if not Path(location).is_absolute():  # a module
+        return target
+    try:
+        return f"{Path(location).relative_to(Path.cwd())}:{cls}"
+    except ValueError:
+        return target
 
 
 def _absolute_target(source: str, base_dir: Path) -> str:

@@ -29,7 +29,7 @@ from ..runtime.service import SubsystemService, handle_batch
 from .base import Phase
 
 __all__ = ["BusOptions", "open_session", "ServiceHost", "BatchHost", "ZenohTransport", "RunMonitor",
-           "wait_for_subsystems", "send_stop", "watch_run"]
+           "wait_for_subsystems", "linked", "send_stop", "watch_run"]
 
 
 @dataclass(frozen=True)
@@ -280,12 +280,7 @@ class ZenohTransport:
 
     def connected(self) -> bool:
         """Whether this session reaches a router (always, when it is the router itself)."""
-        if self.is_router:
-            return True
-        try:
-            return bool(list(self.session.info.routers_zid()) or list(self.session.info.peers_zid()))
-        except zenoh.ZError:
-            return False
+        return self.is_router or linked(self.session)
 
     def exchange(self, phase: Phase, requests: Mapping[str, bytes]) -> dict[str, bytes]:
         return self.collect(self.send(phase, requests))
@@ -397,14 +392,24 @@ class ZenohTransport:
         self._batch_queriers.clear()
 
 
+def linked(session: zenoh.Session) -> bool:
+    """Whether the session is connected to at least one router or peer."""
+    try:
+        return bool(list(session.info.routers_zid()) or list(session.info.peers_zid()))
+    except zenoh.ZError:
+        return False
+
+
 def wait_for_subsystems(session: zenoh.Session, run_id: str, names: Sequence[str], timeout: float,
                         report: Callable[[str], None] | None = None,
-                        abort: Callable[[], str | None] | None = None) -> set[str]:
+                        abort: Callable[[], str | None] | None = None,
+                        endpoints: Sequence[str] = ()) -> set[str]:
     """Wait until every subsystem's liveliness token is seen, or ``timeout`` seconds pass.
 
     Returns the names found; ``report`` receives a line for each subsystem as it appears, and one line
-    every 2 s naming those still missing. ``abort`` is polled; a message from it ends the wait with
-    :class:`SubsystemUnavailable` (e.g. a child process that died).
+    every 2 s naming those still missing, which also says so when the session reaches nothing at
+    ``endpoints`` (the locators it was told to connect to). ``abort`` is polled; a message from it ends the
+    wait with :class:`SubsystemUnavailable` (e.g. a child process that died).
     """
     wanted = set(names)
     found: set[str] = set()
@@ -441,7 +446,9 @@ def wait_for_subsystems(session: zenoh.Session, run_id: str, names: Sequence[str
                 missing = sorted(wanted - found)
             if report and missing and time.monotonic() >= next_report:
                 next_report += 2.0
-                report(f"  waiting for {', '.join(missing)} on run {run_id} ...")
+                alone = bool(endpoints) and not linked(session)
+                report(f"  waiting for {', '.join(missing)} on run {run_id} ..."
+                       + (f" (nothing reachable at {', '.join(endpoints)} yet)" if alone else ""))
     finally:
         sub.undeclare()
     with lock:

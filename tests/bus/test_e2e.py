@@ -7,6 +7,7 @@
 from __future__ import annotations
 
 import json
+import shlex
 import subprocess
 import sys
 import time
@@ -16,7 +17,7 @@ import pytest
 
 from cosim_bus.runtime.results import read_results
 
-from .conftest import COSIM, ROOT, Processes, cosim
+from .conftest import COSIM, ROOT, Processes, cosim, free_port
 
 A = "services/paper_a.py:SubsystemA"
 B = "services/paper_b.py:SubsystemB"
@@ -87,9 +88,27 @@ def test_missing_subsystem_is_named(procs: Processes, router, tmp_path):
                  "--out", str(tmp_path / "out"), "--wait", "3")
     assert proc.returncode == 1
     assert "subsystem B not found on run 'miss' after 3 s (found: A)" in proc.stderr
-    assert f"cosim serve ../../services/paper_b.py:SubsystemB --name B --run miss --connect {router}" in \
-        proc.stderr
+    assert "Nothing was reachable" not in proc.stderr
     assert not (tmp_path / "out" / "results.csv").exists()  # stopped before step 0
+    # the hint is a command that works from here as given (the system file's path, relative to the file,
+    # is turned into one relative to the current directory)
+    hint = proc.stderr.split("Start it with: ", 1)[1].strip()
+    assert hint == f"cosim serve services/paper_b.py:SubsystemB --name B --run miss --connect {router}"
+    procs.start(shlex.split(hint)[1:], "B")
+    again = cosim("coordinate", "examples/paper/fig6a.toml", "--connect", router, "--run", "miss",
+                  "--out", str(tmp_path / "out"), "--wait", "15", "--no-plots")
+    assert again.returncode == 0, again.stdout + again.stderr
+
+
+def test_nothing_reachable_is_told(tmp_path):
+    """A coordinator told to connect where no router listens says so while it waits, and in its error."""
+    port = free_port()
+    proc = cosim("coordinate", "examples/paper/fig6a.toml", "--connect", f"tcp/127.0.0.1:{port}", "--run",
+                 "alone", "--out", str(tmp_path / "out"), "--wait", "3")
+    assert proc.returncode == 1
+    assert f"waiting for A, B on run alone ... (nothing reachable at tcp/127.0.0.1:{port} yet)" in proc.stdout
+    assert (f"Nothing was reachable at tcp/127.0.0.1:{port}: start a router there first "
+            f"(cosim router --listen tcp/127.0.0.1:{port}), or check the address.") in proc.stderr
 
 
 def test_port_mismatch_stops_before_step_0(procs: Processes, router, tmp_path):
@@ -157,6 +176,22 @@ def test_watch_prints_live_status(procs: Processes, router, tmp_path):
     out, _ = watch.communicate(timeout=30)
     assert "[running] step 0/500" in out
     assert "[completed] step 500/500: completed 500 steps" in out
+
+
+def test_watch_says_when_nothing_is_reachable_and_when_it_is(procs: Processes):
+    port = free_port()
+    locator = f"tcp/127.0.0.1:{port}"
+    watch = subprocess.Popen(COSIM + ["watch", "w2", "--connect", locator, "--timeout", "60"], cwd=ROOT,
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    procs.procs.append(watch)
+    assert watch.stdout is not None
+    assert "waiting for status" in watch.stdout.readline()
+    assert watch.stdout.readline().strip() == (f"cosim watch: nothing reachable at {locator} yet; is a router "
+                                               f"running there (cosim router --listen {locator})?")
+    procs.start(["router", "--listen", locator], "router")
+    assert watch.stdout.readline().strip() == f"cosim watch: connected to {locator}"
+    watch.terminate()  # it would wait for a run's status until its timeout
+    watch.communicate(timeout=10)
 
 
 def test_one_process_serves_several_subsystems(tmp_path):
