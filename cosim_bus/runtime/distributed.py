@@ -34,7 +34,7 @@ from ..transport.zenoh_bus import (
 )
 from .coordinator import Coordinator, FaultPolicy, Progress, new_run_id
 from .loader import load_class
-from .results import RunSummary
+from .results import RunSummary, write_summary
 from .service import QueryBudget, SubsystemService
 
 __all__ = ["serve", "coordinate", "run_embedded", "free_port", "DEFAULT_RUN"]
@@ -267,13 +267,38 @@ def run_embedded(system: SystemFile, out_dir: Path, *, wait: float = 30.0, timeo
                             f"the run started; its log {log_path} ends with:\n    " + "\n    ".join(tail))
             return None
 
-        return coordinate(system, bus, run_id, out_dir, wait=wait, timeout=timeout, faults=faults,
-                          progress=progress,
-                          report=report, stop_services=True, session=session, abort=abort,
-                          on_ready=on_ready, restart=restart)
+        co, summary = coordinate(system, bus, run_id, out_dir, wait=wait, timeout=timeout, faults=faults,
+                                 progress=progress, report=report, stop_services=True, session=session,
+                                 abort=abort, on_ready=on_ready, restart=restart)
+        if summary.status != "completed" and summary.subsystem in child_of:
+            ended = _how_it_ended(child_of[summary.subsystem], children)
+            if ended:  # the run failed because its process died: say how, and where its output is
+                summary = replace(summary, message=f"{summary.message}. {ended}")
+                write_summary(out_dir / "summary.json", summary)
+        return co, summary
     finally:
         _reap(children)
         session.close()
+
+
+def _how_it_ended(name: str, children: Sequence[tuple[str, subprocess.Popen[bytes], Path]]) -> str:
+    """How the (last) service process started as ``name`` ended, with the end of its log; "" if it runs."""
+    proc, log_path = next((p, path) for n, p, path in reversed(children) if n == name)
+    code = proc.poll()
+    if code is None:
+        return ""
+    if code < 0:
+        try:
+            sig = signal.Signals(-code).name
+        except ValueError:
+            sig = "?"
+        how = f"was killed by signal {-code} ({sig}" + (
+            ": if nobody killed it, check `dmesg` for the out-of-memory killer)" if -code == 9 else ")")
+    else:
+        how = f"exited with code {code}"
+    tail = log_path.read_text(errors="replace").strip().splitlines()[-5:] if log_path.exists() else []
+    where = f"its log {log_path} ends with:\n    " + "\n    ".join(tail) if tail else f"its log {log_path} is empty"
+    return f"The service process of {name} (pid {proc.pid}) {how}; {where}"
 
 
 def _reap(children: list[tuple[str, subprocess.Popen[bytes], Path]], grace: float = 3.0) -> None:

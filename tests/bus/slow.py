@@ -1,7 +1,9 @@
-"""The paper's subsystem A, slowed down so that a test can act while a run is under way."""
+"""The paper's subsystem A, slowed down so that a test can act while a run is under way, or made to end its
+process in the middle of a run."""
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from collections.abc import Mapping
@@ -35,3 +37,17 @@ class CheckpointedSlowA(SlowA):
         import numpy as np
 
         self._x = np.frombuffer(data, dtype=float).copy()
+
+
+class ExitingA(SlowA):
+    """SlowA whose process ends with exit code 3 at its first step at or after ``exit_at`` seconds."""
+
+    def __init__(self, exit_at: float = 1.0, **parameters: Any) -> None:
+        super().__init__(**parameters)
+        self.exit_at = float(exit_at)
+
+    def step(self, t: float, dt: float, u: Mapping[str, float]) -> None:
+        if t >= self.exit_at:
+            print(f"ExitingA: giving up at t = {t:g}", file=sys.stderr, flush=True)
+            os._exit(3)
+        super().step(t, dt, u)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import time
@@ -17,7 +18,7 @@ import pytest
 
 from cosim_bus.runtime.results import read_results
 
-from .conftest import Processes, cosim, free_port, wait_port
+from .conftest import COSIM, ROOT, Processes, cosim, free_port, wait_port
 
 SLOW_A = "tests/bus/slow.py:SlowA"
 B = "services/paper_b.py:SubsystemB"
@@ -157,3 +158,45 @@ def test_service_started_before_its_router_waits(procs: Processes, tmp_path):
                  "--out", str(tmp_path / "out"), "--no-plots", "--stop-services")
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert a.wait(10) == 0
+
+
+def test_run_says_how_a_service_process_ended(tmp_path):
+    """`cosim run`: a service process that exits mid-run is named with its exit code and the end of its log."""
+    out = tmp_path / "out"
+    proc = cosim("run", SYSTEM, "--out", str(out), "--no-plots",
+                 "--set", "subsystem.A.source=../../tests/bus/slow.py:ExitingA",
+                 "--set", "subsystem.A.parameters.exit_at=2.0", "--set", "subsystem.A.parameters.delay=0.0")
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "failed" and summary["subsystem"] == "A"
+    assert "The service process of A (pid " in summary["message"]
+    assert f"exited with code 3; its log {out / 'logs' / 'A.log'} ends with:" in summary["message"]
+    assert "ExitingA: giving up at t = 2" in summary["message"]
+    assert summary["message"] in proc.stdout  # the console says the same
+    check_kept_rows(out, summary)
+    assert summary["steps"] == 20  # the step from t = 2 was never taken
+
+
+def test_run_says_a_service_process_was_killed(tmp_path):
+    out = tmp_path / "out"
+    proc = subprocess.Popen([*COSIM, "run", SYSTEM, "--out", str(out), "--no-plots",
+                             "--set", f"subsystem.A.source=../../{SLOW_A}", "--set", "run.t_end=40",
+                             "--set", "subsystem.A.parameters.delay=0.01"],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        assert proc.stdout is not None
+        started = next(line for line in proc.stdout if "started" in line)
+        pid_b = int(re.search(r"B \(pid (\d+)\)", started).group(1))  # a process of the run this test started
+        wait_rows(out / "results.csv", 20, proc)
+        os.kill(pid_b, signal.SIGKILL)
+        rest, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 1, rest
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["subsystem"] == "B"
+    assert f"The service process of B (pid {pid_b}) was killed by signal 9 (SIGKILL" in summary["message"]
+    assert f"its log {out / 'logs' / 'B.log'} ends with:" in summary["message"]
+    check_kept_rows(out, summary)
