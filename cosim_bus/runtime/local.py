@@ -18,7 +18,7 @@ def memory_coordinator(system: SystemFile, run_id: str | None = None) -> Coordin
     """A coordinator whose subsystems are services in this process, loaded from each ``source``."""
     services = {
         s.name: SubsystemService(load_class(s.source, system.base_dir, field=f"subsystem.{s.name}.source"),
-                                 s.name)
+                                 s.name, workdir=system.base_dir)  # where `cosim run` starts its services
         for s in system.config.subsystems
     }
     return Coordinator(system.config, MemoryTransport(services), run_id=run_id, transport_name="memory")

@@ -7,10 +7,11 @@ keeps serving.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import os
-from collections.abc import Callable, Collection, Mapping, Sequence
+from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -112,11 +113,16 @@ class SubsystemService:
     batch
         When one process serves several subsystems: the first of them, whose batch queryable also takes this
         one's step and top requests (told to the coordinator in the describe reply).
+    workdir
+        The working directory the class is instantiated in (relative paths among its parameters start
+        there), for a service in the coordinator's own process; a ``cosim serve`` process is started there.
     """
 
     def __init__(self, factory: type[Subsystem], name: str, state_dir: Path | None = None, *,
-                 run_id: str | None = None, budget: QueryBudget | None = None, batch: str | None = None) -> None:
+                 run_id: str | None = None, budget: QueryBudget | None = None, batch: str | None = None,
+                 workdir: Path | None = None) -> None:
         self.factory = factory
+        self.workdir = workdir
         self.name = name
         self.batch = batch
         self.run_id = run_id
@@ -186,7 +192,8 @@ class SubsystemService:
         if problems:
             raise _Refused("bad_parameters", "; ".join(problems))
         try:
-            sub = self.factory(**req.parameters)
+            with _working_directory(self.workdir):
+                sub = self.factory(**req.parameters)
         except (TypeError, ValueError) as exc:
             raise _Refused("bad_parameters", f"{self.factory.__name__}: {exc}") from exc
         desc = sub.describe()
@@ -418,6 +425,20 @@ def handle_batch(payload: bytes, answer: Callable[[str, bytes, str], bytes], nam
         return encode(ErrorReply(run_id=run_id, code=exc.code, message=str(exc)))
     replies = {name: answer(name, data, msg.phase) for name, data in msg.requests.items()}
     return pack(BatchReply, run_id=msg.run_id, replies=replies)
+
+
+@contextlib.contextmanager
+def _working_directory(path: Path | None) -> Iterator[None]:
+    """Run the block in directory ``path`` (None: where we are)."""
+    if path is None:
+        yield
+        return
+    here = Path.cwd()
+    os.chdir(path)
+    try:
+        yield
+    finally:
+        os.chdir(here)
 
 
 def _lookup(values: Mapping[str, Any], key: str, where: str) -> Any:

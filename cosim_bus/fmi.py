@@ -1,0 +1,428 @@
+"""FMI 2.0 Model Exchange FMUs as subsystems, for suppliers who ship their parts as FMUs.
+
+In a system file::
+
+    [[subsystem]]
+    name = "A"
+    source = "cosim_bus.fmi:FMU"
+    parameters = { fmu = "parts/evaporator.fmu", integrator = "rk4", start = { x1 = 1.0 } }
+
+or on the supplier's machine ``cosim serve cosim_bus.fmi:FMU --name A`` (the parameters come with the run).
+The FMU stays in the supplier's process: the coordinator sees its outputs and their derivatives only.
+
+How the contract is met from what an FMU exposes:
+
+* inputs and outputs are its ``causality="input"`` and ``"output"`` Real variables;
+* the relative order q of an output is read off ``modelDescription.xml``: an output that is a continuous
+  state (the same value reference) has y' = der(y); if that derivative is itself a state the chain goes
+  on. q is the number of states in the chain, y..y^(q-1) their values, and y^(q) the derivative that ends
+  it, evaluated at trial inputs without touching the states. An output that is not a state has q = 0.
+  (Modelica tools write ``der(s) = v`` with v a state as an alias of v, which is what makes such chains.)
+  When the model structure lists dependencies, y^(q) must depend on an input, else the FMU is refused;
+* ``step`` integrates the FMU's continuous states with the chosen integrator (cosim_bus.integrators),
+  inputs held, calling ``fmi2GetDerivatives``; ``save_state`` / ``restore_state`` keep time and states,
+  so a run can resume after the service restarts.
+
+Limits, refused with a message when met: FMI 2.0 Model Exchange only (not Co-Simulation, not FMI 3.0);
+no event indicators and no event requests (a model with events needs an event-locating integrator);
+binaries for this platform (``binaries/linux64/*.so``, ``darwin64/*.dylib`` or ``win64/*.dll``). Each
+instance extracts the FMU into a directory of its own, so two instances never share the library's globals.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import platform
+import shutil
+import sys
+import tempfile
+import weakref
+import xml.etree.ElementTree as ET
+import zipfile
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import integrators
+from .subsystem import Description, Input, Output, Subsystem
+
+__all__ = ["FMU", "ModelDescription", "Variable", "read_model_description", "platform_folder"]
+
+_STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
+
+
+@dataclass(frozen=True)
+class Variable:
+    """One ScalarVariable of ``modelDescription.xml`` (Real ones carry ``start`` and ``derivative``)."""
+
+    index: int  # 1-based, as ModelStructure refers to it
+    name: str
+    vr: int  # value reference
+    causality: str
+    variability: str
+    kind: str  # Real, Integer, Boolean, String, Enumeration
+    start: float | None = None
+    derivative: int | None = None  # for der(x): the index of x
+    unit: str = ""
+
+
+@dataclass(frozen=True)
+class ModelDescription:
+    """What cosim_bus.fmi reads of an FMU's ``modelDescription.xml``."""
+
+    fmi_version: str
+    model_name: str
+    guid: str
+    model_identifier: str  # of the ModelExchange element; "" if the FMU has none
+    event_indicators: int
+    variables: tuple[Variable, ...]
+    derivatives: tuple[int, ...]  # indices of der(x) in state order (ModelStructure/Derivatives)
+    dependencies: Mapping[int, tuple[int, ...] | None]  # index -> indices it depends on (None: not listed)
+
+    def variable(self, index: int) -> Variable:
+        return self.variables[index - 1]
+
+    @property
+    def states(self) -> list[Variable]:
+        """The continuous states, in the order of the state vector."""
+        out = []
+        for d in self.derivatives:
+            x = self.variable(d).derivative
+            if x is None:
+                raise ValueError(f"ModelStructure/Derivatives lists {self.variable(d).name!r}, which declares "
+                                 "no derivative attribute")
+            out.append(self.variable(x))
+        return out
+
+    def chain(self, output: Variable) -> tuple[list[Variable], Variable]:
+        """The states y, y', ..., y^(q-1) of an output and the variable holding y^(q) (q = 0: the output)."""
+        states = self.states
+        position = {x.vr: i for i, x in enumerate(states)}
+        chain: list[Variable] = []
+        top = output
+        while top.vr in position and len(chain) <= len(states):
+            i = position[top.vr]
+            chain.append(states[i])
+            top = self.variable(self.derivatives[i])
+        return chain, top
+
+
+def read_model_description(text: bytes | str) -> ModelDescription:
+    """Parse ``modelDescription.xml``; ``ValueError`` saying what is wrong or unsupported."""
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as exc:
+        raise ValueError(f"modelDescription.xml is not valid XML: {exc}") from None
+    if root.tag != "fmiModelDescription":
+        raise ValueError(f"modelDescription.xml has root element <{root.tag}>, not <fmiModelDescription>")
+    version = root.get("fmiVersion", "")
+    if not version.startswith("2."):
+        raise ValueError(f"the FMU is FMI {version or '(no version)'}; cosim_bus.fmi loads FMI 2.0 FMUs")
+    me = root.find("ModelExchange")
+    variables = []
+    for i, sv in enumerate(root.iterfind("ModelVariables/ScalarVariable"), start=1):
+        typed = next(iter(sv), None)
+        kind = typed.tag if typed is not None else ""
+        try:
+            vr = int(sv.get("valueReference", ""))
+            start = float(typed.get("start")) if typed is not None and typed.get("start") is not None else None
+            der = int(typed.get("derivative")) if typed is not None and typed.get("derivative") else None
+        except ValueError:
+            raise ValueError(f"ScalarVariable {i} ({sv.get('name')!r}) has a malformed valueReference, start "
+                             "or derivative attribute") from None
+        variables.append(Variable(index=i, name=sv.get("name", f"#{i}"), vr=vr,
+                                  causality=sv.get("causality", "local"),
+                                  variability=sv.get("variability", "continuous"), kind=kind, start=start,
+                                  derivative=der, unit=(typed.get("unit", "") if typed is not None else "")))
+    dependencies: dict[int, tuple[int, ...] | None] = {}
+    derivatives = []
+    for section in ("Outputs", "Derivatives"):
+        for unknown in root.iterfind(f"ModelStructure/{section}/Unknown"):
+            index = int(unknown.get("index", "0"))
+            if not 1 <= index <= len(variables):
+                raise ValueError(f"ModelStructure/{section} refers to variable {index}, which does not exist")
+            deps = unknown.get("dependencies")
+            dependencies[index] = tuple(int(d) for d in deps.split()) if deps is not None else None
+            if section == "Derivatives":
+                derivatives.append(index)
+    return ModelDescription(fmi_version=version, model_name=root.get("modelName", ""), guid=root.get("guid", ""),
+                            model_identifier=me.get("modelIdentifier", "") if me is not None else "",
+                            event_indicators=int(root.get("numberOfEventIndicators", "0")),
+                            variables=tuple(variables), derivatives=tuple(derivatives),
+                            dependencies=dependencies)
+
+
+def platform_folder() -> tuple[str, str]:
+    """The FMI 2.0 binaries folder of this platform and its library suffix."""
+    bits = "64" if sys.maxsize > 2**32 else "32"
+    system = platform.system()
+    if system == "Windows":
+        return f"win{bits}", ".dll"
+    if system == "Darwin":
+        return f"darwin{bits}", ".dylib"
+    return f"linux{bits}", ".so"
+
+
+# -- the C API ---------------------------------------------------------------------------------------------
+_Logger = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_char_p)
+_Alloc = ctypes.CFUNCTYPE(ctypes.c_void_p, ctypes.c_size_t, ctypes.c_size_t)
+_Free = ctypes.CFUNCTYPE(None, ctypes.c_void_p)
+_StepFinished = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_int)
+
+
+class _Callbacks(ctypes.Structure):
+    _fields_ = [("logger", _Logger), ("allocateMemory", _Alloc), ("freeMemory", _Free),
+                ("stepFinished", ctypes.c_void_p), ("componentEnvironment", ctypes.c_void_p)]
+
+
+class _EventInfo(ctypes.Structure):
+    _fields_ = [("newDiscreteStatesNeeded", ctypes.c_int), ("terminateSimulation", ctypes.c_int),
+                ("nominalsOfContinuousStatesChanged", ctypes.c_int),
+                ("valuesOfContinuousStatesChanged", ctypes.c_int), ("nextEventTimeDefined", ctypes.c_int),
+                ("nextEventTime", ctypes.c_double)]
+
+
+_P, _D, _I, _S = ctypes.c_void_p, ctypes.c_double, ctypes.c_int, ctypes.c_size_t
+_VRS, _REALS = ctypes.POINTER(ctypes.c_uint), ctypes.POINTER(ctypes.c_double)
+_SIGNATURES = {  # name: argument types (every one returns fmi2Status)
+    "fmi2SetupExperiment": (_P, _I, _D, _D, _I, _D),
+    "fmi2EnterInitializationMode": (_P,),
+    "fmi2ExitInitializationMode": (_P,),
+    "fmi2Terminate": (_P,),
+    "fmi2GetReal": (_P, _VRS, _S, _REALS),
+    "fmi2SetReal": (_P, _VRS, _S, _REALS),
+    "fmi2NewDiscreteStates": (_P, ctypes.POINTER(_EventInfo)),
+    "fmi2EnterContinuousTimeMode": (_P,),
+    "fmi2CompletedIntegratorStep": (_P, _I, ctypes.POINTER(_I), ctypes.POINTER(_I)),
+    "fmi2SetTime": (_P, _D),
+    "fmi2SetContinuousStates": (_P, _REALS, _S),
+    "fmi2GetContinuousStates": (_P, _REALS, _S),
+    "fmi2GetDerivatives": (_P, _REALS, _S),
+}
+
+
+class _Library:
+    """The FMU's shared library with the FMI 2.0 Model Exchange functions cosim_bus.fmi calls."""
+
+    def __init__(self, path: Path) -> None:
+        try:
+            self.dll = ctypes.CDLL(str(path))
+        except OSError as exc:
+            raise ValueError(f"cannot load the FMU's library {path.name}: {exc}") from None
+        self.functions = {}
+        for name, args in (*_SIGNATURES.items(), ("fmi2Instantiate", None), ("fmi2FreeInstance", None)):
+            try:
+                fn = getattr(self.dll, name)
+            except AttributeError:
+                raise ValueError(f"the FMU's library {path.name} does not export {name}") from None
+            if args is not None:
+                fn.argtypes, fn.restype = args, ctypes.c_int
+            self.functions[name] = fn
+        inst = self.functions["fmi2Instantiate"]
+        inst.argtypes = (ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_char_p,
+                         ctypes.POINTER(_Callbacks), ctypes.c_int, ctypes.c_int)
+        inst.restype = ctypes.c_void_p
+        self.functions["fmi2FreeInstance"].argtypes, self.functions["fmi2FreeInstance"].restype = (_P,), None
+
+
+def _log(env: int | None, instance: bytes | None, status: int, category: bytes | None, message: bytes | None) -> None:
+    """The FMU's log lines go to the service's output (its log file under ``cosim run``)."""
+    text = (message or b"").decode(errors="replace")
+    print(f"FMU {(instance or b'').decode(errors='replace')} [{_STATUS[status] if 0 <= status < 6 else status}] "
+          f"{text}", file=sys.stderr, flush=True)
+
+
+_LIBC = ctypes.CDLL(None) if sys.platform != "win32" else ctypes.cdll.msvcrt
+
+
+class FMU(Subsystem):
+    """An FMI 2.0 Model Exchange FMU as a subsystem (see the module docstring).
+
+    Parameters
+    ----------
+    fmu
+        Path of the ``.fmu`` file (relative to the service's working directory; under ``cosim run``, the
+        system file's directory).
+    integrator
+        ``euler``, ``heun`` or ``rk4``, applied to the FMU's continuous states each step.
+    substeps
+        Integrator steps per macro step.
+    start
+        Start values to set before initialization, by variable name (parameters, states, inputs).
+    """
+
+    def __init__(self, fmu: str = "", integrator: str = "euler", substeps: int = 1,
+                 start: Mapping[str, float] | None = None) -> None:
+        if not fmu:
+            raise ValueError('fmu: give the path of an FMI 2.0 Model Exchange FMU (parameters = { fmu = "part.fmu" })')
+        path = Path(fmu)
+        if not path.is_file():
+            raise ValueError(f"fmu: {path} does not exist (relative paths start at {Path.cwd()})")
+        self._integrate = integrators.get_integrator(integrator)
+        if not (isinstance(substeps, int) and substeps >= 1):
+            raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
+        self._substeps = substeps
+        self._dir = Path(tempfile.mkdtemp(prefix="cosim-fmu-"))
+        self._finalizer = weakref.finalize(self, shutil.rmtree, self._dir, True)
+        try:
+            with zipfile.ZipFile(path) as z:
+                z.extractall(self._dir)
+        except zipfile.BadZipFile:
+            raise ValueError(f"fmu: {path} is not an FMU (not a zip archive)") from None
+        xml = self._dir / "modelDescription.xml"
+        if not xml.is_file():
+            raise ValueError(f"fmu: {path} holds no modelDescription.xml")
+        md = self.model = read_model_description(xml.read_bytes())
+        if not md.model_identifier:
+            raise ValueError(f"fmu: {path.name} is not a Model Exchange FMU (no <ModelExchange> element); "
+                             "cosim_bus.fmi needs Model Exchange to evaluate derivatives at trial inputs")
+        if md.event_indicators:
+            raise ValueError(f"fmu: {path.name} has {md.event_indicators} event indicators; cosim_bus.fmi runs "
+                             "FMUs without events only")
+        folder, suffix = platform_folder()
+        lib = self._dir / "binaries" / folder / f"{md.model_identifier}{suffix}"
+        if not lib.is_file():
+            binaries = self._dir / "binaries"
+            have = sorted(p.name for p in binaries.iterdir()) if binaries.is_dir() else []
+            raise ValueError(f"fmu: {path.name} has no binary for this platform ({folder}/{lib.name}); it has: "
+                             f"{', '.join(have) or 'no binaries'}")
+        self._inputs = [v for v in md.variables if v.causality == "input" and v.kind == "Real"]
+        self._outputs = [v for v in md.variables if v.causality == "output" and v.kind == "Real"]
+        if not self._outputs:
+            raise ValueError(f"fmu: {path.name} has no Real output")
+        self._chains = {}
+        for out in self._outputs:
+            chain, top = md.chain(out)
+            deps = md.dependencies.get(top.index)
+            if deps is not None and not any(md.variable(d).causality == "input" for d in deps):
+                what = f"y^({len(chain)}) = {top.name}" if chain else "it"
+                raise ValueError(f"fmu: output {out.name!r}: {what} depends on no input (modelDescription.xml, "
+                                 "ModelStructure); the coordinator could not steer it")
+            self._chains[out.name] = (chain, top)
+        self._n = len(md.states)
+        self._lib = _Library(lib)
+        self._f = self._lib.functions
+        self._callbacks = _Callbacks(_Logger(_log), ctypes.cast(_LIBC.calloc, _Alloc), ctypes.cast(_LIBC.free, _Free),
+                                     None, None)
+        resources = (self._dir / "resources").as_uri()
+        self._c = self._f["fmi2Instantiate"](path.stem.encode(), 0, md.guid.encode(), resources.encode(),
+                                             ctypes.byref(self._callbacks), 0, 0)
+        if not self._c:
+            raise ValueError(f"fmu: {path.name}: fmi2Instantiate failed (see the FMU's log lines above)")
+        self._finalizer.detach()
+        self._finalizer = weakref.finalize(self, _release, self._f, self._c, self._dir)
+        # buffers for the calls of every step
+        self._in_vrs = (ctypes.c_uint * len(self._inputs))(*[v.vr for v in self._inputs])
+        self._in_vals = (ctypes.c_double * len(self._inputs))()
+        chain_vrs = [x.vr for out in self._outputs for x in self._chains[out.name][0]]
+        self._d_vrs = (ctypes.c_uint * len(chain_vrs))(*chain_vrs)
+        self._d_vals = (ctypes.c_double * len(chain_vrs))()
+        self._top_vrs = (ctypes.c_uint * len(self._outputs))(*[self._chains[o.name][1].vr for o in self._outputs])
+        self._top_vals = (ctypes.c_double * len(self._outputs))()
+        self._x = (ctypes.c_double * self._n)()
+        self._dx = (ctypes.c_double * self._n)()
+        self._t = 0.0
+        self._call("fmi2SetupExperiment", self._c, 0, 0.0, 0.0, 0, 0.0)
+        by_name = {v.name: v for v in md.variables}
+        for name, value in (start or {}).items():
+            var = by_name.get(name)
+            if var is None or var.kind != "Real":
+                raise ValueError(f"start: the FMU has no Real variable {name!r}")
+            self._set([var.vr], [float(value)], f"start value of {name!r}")
+        self._call("fmi2EnterInitializationMode", self._c)
+        self._call("fmi2ExitInitializationMode", self._c)
+        info = _EventInfo(newDiscreteStatesNeeded=1)
+        for _ in range(100):  # the event iteration that ends initialization
+            self._call("fmi2NewDiscreteStates", self._c, ctypes.byref(info))
+            if not info.newDiscreteStatesNeeded:
+                break
+        else:
+            raise ValueError(f"fmu: {path.name} did not settle its discrete states at initialization")
+        self._call("fmi2EnterContinuousTimeMode", self._c)
+        self._call("fmi2GetContinuousStates", self._c, self._x, self._n)
+
+    # -- FMI calls -------------------------------------------------------------------------------------
+    def _call(self, name: str, *args: object) -> None:
+        status = self._f[name](*args)
+        if status >= 3:  # fmi2Error, fmi2Fatal
+            raise RuntimeError(f"the FMU's {name} returned fmi2{_STATUS[status] if status < 6 else status} "
+                               "(its log lines, if any, are in this service's output)")
+
+    def _set(self, vrs: list[int], values: list[float], what: str) -> None:
+        n = len(vrs)
+        status = self._f["fmi2SetReal"](self._c, (ctypes.c_uint * n)(*vrs), n, (ctypes.c_double * n)(*values))
+        if status >= 3:
+            raise ValueError(f"the FMU refused the {what} (fmi2SetReal returned fmi2{_STATUS[status]})")
+
+    def _set_inputs(self, u: Mapping[str, float]) -> None:
+        vals = self._in_vals
+        for i, v in enumerate(self._inputs):
+            vals[i] = u[v.name]
+        if self._inputs:
+            self._call("fmi2SetReal", self._c, self._in_vrs, len(self._inputs), vals)
+
+    def _rhs(self, t: float, x: np.ndarray) -> np.ndarray:
+        self._call("fmi2SetTime", self._c, t)
+        self._call("fmi2SetContinuousStates", self._c, (ctypes.c_double * self._n)(*x.tolist()), self._n)
+        self._call("fmi2GetDerivatives", self._c, self._dx, self._n)
+        return np.array(self._dx[:], dtype=float)
+
+    # -- the subsystem contract ------------------------------------------------------------------------
+    def describe(self) -> Description:
+        return Description(inputs=[Input(v.name, v.unit) for v in self._inputs],
+                           outputs=[Output(o.name, len(self._chains[o.name][0]), o.unit) for o in self._outputs])
+
+    def step(self, t: float, dt: float, u: Mapping[str, float]) -> None:
+        self._set_inputs(u)
+        x = np.array(self._x[:], dtype=float)
+        x = integrators.substeps(self._integrate, self._rhs, t, x, dt, self._substeps)
+        self._t = t + dt
+        self._call("fmi2SetTime", self._c, self._t)
+        self._x = (ctypes.c_double * self._n)(*x.tolist())
+        self._call("fmi2SetContinuousStates", self._c, self._x, self._n)
+        event, terminate = ctypes.c_int(0), ctypes.c_int(0)
+        self._call("fmi2CompletedIntegratorStep", self._c, 1, ctypes.byref(event), ctypes.byref(terminate))
+        if terminate.value:
+            raise RuntimeError(f"the FMU asked to terminate the simulation at t = {self._t:g}")
+        if event.value:
+            raise RuntimeError(f"the FMU asked for event handling at t = {self._t:g}, which cosim_bus.fmi does "
+                               "not do (FMUs without events only)")
+
+    def derivatives(self) -> dict[str, list[float]]:
+        if len(self._d_vals):
+            self._call("fmi2GetReal", self._c, self._d_vrs, len(self._d_vals), self._d_vals)
+        values = self._d_vals[:]
+        out, i = {}, 0
+        for o in self._outputs:
+            q = len(self._chains[o.name][0])
+            out[o.name] = values[i:i + q]
+            i += q
+        return out
+
+    def top(self, u: Mapping[str, float]) -> dict[str, float]:
+        self._set_inputs(u)  # the states are untouched; the next step sets its own inputs
+        self._call("fmi2GetReal", self._c, self._top_vrs, len(self._outputs), self._top_vals)
+        return {o.name: v for o, v in zip(self._outputs, self._top_vals[:])}
+
+    def save_state(self) -> bytes:
+        return np.array([self._t, *self._x[:]], dtype=float).tobytes()
+
+    def restore_state(self, data: bytes) -> None:
+        saved = np.frombuffer(data, dtype=float)
+        if saved.size != self._n + 1:
+            raise ValueError(f"a saved state of this FMU holds {self._n + 1} numbers, got {saved.size}")
+        self._t = float(saved[0])
+        self._x = (ctypes.c_double * self._n)(*saved[1:].tolist())
+        self._call("fmi2SetTime", self._c, self._t)
+        self._call("fmi2SetContinuousStates", self._c, self._x, self._n)
+
+
+def _release(functions: Mapping[str, object], component: int, directory: Path) -> None:
+    """End an FMU instance and delete its extracted files."""
+    try:
+        functions["fmi2Terminate"](component)  # type: ignore[operator]
+        functions["fmi2FreeInstance"](component)  # type: ignore[operator]
+    finally:
+        shutil.rmtree(directory, ignore_errors=True)

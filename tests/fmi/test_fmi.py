@@ -1,0 +1,171 @@
+"""FMI 2.0 Model Exchange FMUs as subsystems (cosim_bus.fmi), with the example FMU of examples/fmu: the
+paper's subsystem A compiled from C. Its results must equal those of the Python SubsystemA bit for bit
+(both explicit Euler, both Jacobians by central differences), in memory and over Zenoh."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cosim_bus.fmi import FMU, read_model_description
+from cosim_bus.runtime.results import read_results
+
+from ..conftest import load_script
+
+ROOT = Path(__file__).resolve().parents[2]
+SOURCES = ROOT / "examples" / "fmu" / "paper_a"
+XML = (SOURCES / "modelDescription.xml").read_text()
+build = load_script(ROOT / "examples" / "fmu" / "build.py", "fmu_build")
+sys.path.insert(0, str(ROOT / "services"))
+from paper_a import SubsystemA  # noqa: E402
+
+sys.path.remove(str(ROOT / "services"))
+
+
+@pytest.fixture(scope="module")
+def fmu_path(tmp_path_factory) -> Path:
+    if build.compiler() is None:
+        pytest.skip("no C compiler to build the example FMU")
+    return build.build(SOURCES, tmp_path_factory.mktemp("fmu"))
+
+
+def results(path: Path) -> np.ndarray:
+    return np.array(read_results(path / "results.csv")[1])
+
+
+def cosim(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "cosim_bus.cli", *args], cwd=ROOT, capture_output=True,
+                          text=True, timeout=120, stdin=subprocess.DEVNULL)
+
+
+def test_model_description_gives_the_states_and_the_chain_of_the_output():
+    md = read_model_description(XML)
+    assert (md.fmi_version, md.model_identifier, md.event_indicators) == ("2.0", "paper_a", 0)
+    assert [x.name for x in md.states] == ["x1", "x2", "x3"]
+    y = next(v for v in md.variables if v.causality == "output")
+    chain, top = md.chain(y)
+    # y is the state x1 (same value reference), der(x1) the state x2, and der(x2) depends on u: q = 2
+    assert [x.name for x in chain] == ["x1", "x2"] and top.name == "der(x2)"
+    assert md.dependencies[top.index] == (1, 2, 5, 7)
+
+
+def test_the_fmu_meets_the_subsystem_contract(fmu_path):
+    sub = FMU(fmu=str(fmu_path), start={"x1": 0.5, "x2": -0.25, "x3": 2.0})
+    desc = sub.describe()
+    assert [i.name for i in desc.inputs] == ["u"]
+    assert [(o.name, o.order) for o in desc.outputs] == [("y", 2)]
+    assert sub.derivatives() == {"y": [0.5, -0.25]}
+    assert sub.top({"u": 0.3}) == {"y": -0.5 + 0.25 - 2.0 + math.tan(0.3)}
+    assert sub.derivatives() == {"y": [0.5, -0.25]}  # a z-query leaves the state alone
+    ref = SubsystemA(fct="tan", x0=(0.5, -0.25, 2.0), integrator="euler")
+    for k in range(20):
+        u = {"u": 0.1 * math.sin(k)}
+        sub.step(0.1 * k, 0.1, u)
+        ref.step(0.1 * k, 0.1, u)
+        assert sub.derivatives() == ref.derivatives()  # the same Euler steps, bit for bit
+        assert sub.top({"u": 0.2}) == ref.top({"u": 0.2})
+    saved = sub.save_state()
+    before = sub.derivatives()
+    sub.step(2.0, 0.1, {"u": 1.0})
+    assert sub.derivatives() != before
+    sub.restore_state(saved)
+    assert sub.derivatives() == before
+
+
+def test_two_instances_do_not_share_state(fmu_path):
+    a, b = FMU(fmu=str(fmu_path)), FMU(fmu=str(fmu_path))
+    a.step(0.0, 0.1, {"u": 1.0})
+    assert b.derivatives() == {"y": [1.0, 1.0]}
+    assert a.derivatives() != b.derivatives()
+
+
+@pytest.mark.parametrize("zquery", ["window", "exact"])
+def test_a_run_with_the_fmu_equals_the_python_subsystem(fmu_path, tmp_path, zquery):
+    common = ["--no-plots", "--transport", "memory", "--set", f"coordinator.zquery={zquery}",
+              "--set", "coordinator.jacobian=fd"]
+    py = cosim("run", "examples/paper/fig6a.toml", "--out", str(tmp_path / "py"), *common)
+    fmu = cosim("run", "examples/fmu/fig6a.toml", "--out", str(tmp_path / "fmu"), *common,
+                "--set", f"subsystem.A.parameters.fmu={json.dumps(str(fmu_path))}")
+    assert py.returncode == 0 and fmu.returncode == 0, fmu.stdout + fmu.stderr
+    assert "subsystem A: cosim_bus.fmi:FMU; outputs y (q=2)" in fmu.stdout
+    np.testing.assert_array_equal(results(tmp_path / "fmu"), results(tmp_path / "py"))
+
+
+def test_over_zenoh_the_fmu_runs_in_its_own_service_process(fmu_path, tmp_path):
+    """`cosim run`: the FMU is loaded by a `cosim serve cosim_bus.fmi:FMU` child, found relative to the
+    system file's folder; the results equal the memory run's."""
+    (tmp_path / "sys").mkdir()
+    (tmp_path / "sys" / "paper_a.fmu").write_bytes(fmu_path.read_bytes())
+    text = (ROOT / "examples" / "fmu" / "fig6a.toml").read_text().replace(
+        "../../services/", f"{ROOT / 'services'}/")
+    (tmp_path / "sys" / "fig6a.toml").write_text(text)
+    mem = cosim("run", str(tmp_path / "sys" / "fig6a.toml"), "--out", str(tmp_path / "mem"), "--no-plots",
+                "--transport", "memory")
+    bus = cosim("run", str(tmp_path / "sys" / "fig6a.toml"), "--out", str(tmp_path / "bus"), "--no-plots")
+    assert mem.returncode == 0 and bus.returncode == 0, bus.stdout + bus.stderr
+    assert "started A (pid" in bus.stdout
+    np.testing.assert_allclose(results(tmp_path / "bus"), results(tmp_path / "mem"), rtol=0, atol=1e-12,
+                               equal_nan=True)
+
+
+def _fmu_with(tmp_path: Path, xml: str, binary: bytes | None = b"not a library", name: str = "bad.fmu") -> str:
+    path = tmp_path / name
+    with zipfile.ZipFile(path, "w") as z:
+        z.writestr("modelDescription.xml", xml)
+        if binary is not None:
+            z.writestr("binaries/linux64/paper_a.so", binary)
+    return str(path)
+
+
+@pytest.mark.parametrize("change, message", [
+    (('fmiVersion="2.0"', 'fmiVersion="3.0"'), "the FMU is FMI 3.0; cosim_bus.fmi loads FMI 2.0 FMUs"),
+    (('<ModelExchange modelIdentifier="paper_a"/>', '<CoSimulation modelIdentifier="paper_a"/>'),
+     "is not a Model Exchange FMU (no <ModelExchange> element)"),
+    (('numberOfEventIndicators="0"', 'numberOfEventIndicators="2"'),
+     "has 2 event indicators; cosim_bus.fmi runs FMUs without events only"),
+    (('dependencies="1 2 5 7"', 'dependencies="1 2 5"'),
+     "output 'y': y^(2) = der(x2) depends on no input (modelDescription.xml, ModelStructure)"),
+    (('<fmiModelDescription', '<fmiModelDescription x="'), "modelDescription.xml is not valid XML"),
+])
+def test_an_fmu_that_cannot_work_is_refused_with_the_reason(tmp_path, change, message):
+    if "linux" not in sys.platform:
+        pytest.skip("the archives here carry a linux64 binary")
+    with pytest.raises(ValueError) as exc:
+        FMU(fmu=_fmu_with(tmp_path, XML.replace(*change)))
+    assert message in str(exc.value)
+
+
+def test_bad_files_and_parameters_are_refused_with_the_reason(tmp_path, fmu_path):
+    cases = [
+        ({}, "fmu: give the path of an FMI 2.0 Model Exchange FMU"),
+        ({"fmu": str(tmp_path / "none.fmu")}, "none.fmu does not exist (relative paths start at"),
+        ({"fmu": str(fmu_path), "start": {"nope": 1.0}}, "start: the FMU has no Real variable 'nope'"),
+        ({"fmu": str(fmu_path), "integrator": "gear"}, "unknown integrator 'gear'"),
+    ]
+    (tmp_path / "text.fmu").write_text("hello")
+    cases.append(({"fmu": str(tmp_path / "text.fmu")}, "text.fmu is not an FMU (not a zip archive)"))
+    with zipfile.ZipFile(tmp_path / "empty.fmu", "w") as z:
+        z.writestr("README", "nothing")
+    cases.append(({"fmu": str(tmp_path / "empty.fmu")}, "empty.fmu holds no modelDescription.xml"))
+    cases.append(({"fmu": _fmu_with(tmp_path, XML, binary=None, name="nobin.fmu")},
+                  "nobin.fmu has no binary for this platform"))
+    cases.append(({"fmu": _fmu_with(tmp_path, XML, name="junk.fmu")}, "cannot load the FMU's library paper_a"))
+    for params, message in cases:
+        with pytest.raises(ValueError) as exc:
+            FMU(**params)
+        assert message in str(exc.value), (params, str(exc.value))
+
+
+def test_a_wrong_fmu_stops_the_run_before_step_0(tmp_path):
+    (tmp_path / "text.fmu").write_text("hello")
+    proc = cosim("run", "examples/fmu/fig6a.toml", "--out", str(tmp_path / "out"), "--transport", "memory",
+                 "--set", f"subsystem.A.parameters.fmu={json.dumps(str(tmp_path / 'text.fmu'))}")
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert "subsystem.A.parameters: FMU: fmu:" in proc.stderr and "is not an FMU (not a zip archive)" in proc.stderr
