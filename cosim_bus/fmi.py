@@ -297,9 +297,13 @@ class FMU(Subsystem):
             chain, top = md.chain(out)
             deps = md.dependencies.get(top.index)
             if deps is not None and not any(md.variable(d).causality == "input" for d in deps):
-                what = f"y^({len(chain)}) = {top.name}" if chain else "it"
-                raise ValueError(f"fmu: output {out.name!r}: {what} depends on no input (modelDescription.xml, "
-                                 "ModelStructure); the coordinator could not steer it")
+                if chain:
+                    raise ValueError(f"fmu: output {out.name!r}: y^({len(chain)}) = {top.name} depends on no input "
+                                     "(modelDescription.xml, ModelStructure); the coordinator could not steer it")
+                raise ValueError(f"fmu: output {out.name!r} is not a continuous state and depends on no input "
+                                 "(modelDescription.xml, ModelStructure): cosim_bus.fmi finds relative orders "
+                                 "through outputs that are states (the same value reference) and derivatives "
+                                 "that are states in turn")
             self._chains[out.name] = (chain, top)
         self._n = len(md.states)
         self._lib = _Library(lib)
@@ -346,14 +350,14 @@ class FMU(Subsystem):
     # -- FMI calls -------------------------------------------------------------------------------------
     def _call(self, name: str, *args: object) -> None:
         status = self._f[name](*args)
-        if status >= 3:  # fmi2Error, fmi2Fatal
+        if status >= 2:  # fmi2Discard (the values are not valid), fmi2Error, fmi2Fatal
             raise RuntimeError(f"the FMU's {name} returned fmi2{_STATUS[status] if status < 6 else status} "
                                "(its log lines, if any, are in this service's output)")
 
     def _set(self, vrs: list[int], values: list[float], what: str) -> None:
         n = len(vrs)
         status = self._f["fmi2SetReal"](self._c, (ctypes.c_uint * n)(*vrs), n, (ctypes.c_double * n)(*values))
-        if status >= 3:
+        if status >= 2:
             raise ValueError(f"the FMU refused the {what} (fmi2SetReal returned fmi2{_STATUS[status]})")
 
     def _set_inputs(self, u: Mapping[str, float]) -> None:

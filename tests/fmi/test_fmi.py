@@ -133,6 +133,9 @@ def _fmu_with(tmp_path: Path, xml: str, binary: bytes | None = b"not a library",
     (('dependencies="1 2 5 7"', 'dependencies="1 2 5"'),
      "output 'y': y^(2) = der(x2) depends on no input (modelDescription.xml, ModelStructure)"),
     (('<fmiModelDescription', '<fmiModelDescription x="'), "modelDescription.xml is not valid XML"),
+    # y a variable of its own (not an alias of the state x1) that depends on x1 only
+    (('name="y" valueReference="0"', 'name="y" valueReference="9"'),
+     "output 'y' is not a continuous state and depends on no input"),
 ])
 def test_an_fmu_that_cannot_work_is_refused_with_the_reason(tmp_path, change, message):
     if "linux" not in sys.platform:
