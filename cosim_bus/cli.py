@@ -425,7 +425,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_coordinate)
 
     p = sub.add_parser("serve", help="serve a subsystem class on the bus (a supplier runs this)")
-    p.add_argument("target", metavar="TARGET", help="path/to/file.py:Class or package.module:Class")
+    p.add_argument("target", metavar="TARGET",
+                   help="path/to/file.py:Class, package.module:Class or path/to/part.fmu (an FMI 2.0 Model "
+                        "Exchange FMU)")
     p.add_argument("--name", required=True, action="append", metavar="NAME",
                    help="the subsystem's name in the system file; repeat it to serve several instances of the "
                         "class from this one process (the coordinator then sends their step requests in one query)")

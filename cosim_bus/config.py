@@ -112,7 +112,8 @@ class SubsystemSpec(_Table):
     """``[[subsystem]]``: where a subsystem comes from, its parameters and what feeds its inputs."""
 
     name: Name
-    source: str = Field(description="'path/to/file.py:Class' (relative to this file) or 'module:Class'")
+    source: str = Field(description="'path/to/file.py:Class' or 'path/to/part.fmu' (relative to this file), or "
+                                    "'module:Class'")
     parameters: dict[str, Any] = Field(default_factory=dict)
     inputs: dict[str, str | InputLink] = Field(default_factory=dict)
     orders: dict[str, Annotated[int, Field(ge=0)]] = Field(

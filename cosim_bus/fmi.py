@@ -4,10 +4,12 @@ In a system file::
 
     [[subsystem]]
     name = "A"
-    source = "cosim_bus.fmi:FMU"
-    parameters = { fmu = "parts/evaporator.fmu", integrator = "rk4", start = { x1 = 1.0 } }
+    source = "parts/evaporator.fmu"          # relative to the system file
+    parameters = { integrator = "rk4", start = { x1 = 1.0 } }
 
-or on the supplier's machine ``cosim serve cosim_bus.fmi:FMU --name A`` (the parameters come with the run).
+or on the supplier's machine ``cosim serve parts/evaporator.fmu --name A`` (the parameters come with the
+run). ``source = "cosim_bus.fmi:FMU"`` with a parameter ``fmu = "path"`` is the same, the path then being
+the service's to resolve.
 The FMU stays in the supplier's process: the coordinator sees its outputs and their derivatives only.
 
 How the contract is met from what an FMU exposes:
@@ -48,7 +50,7 @@ import numpy as np
 from . import integrators
 from .subsystem import Description, Input, Output, Subsystem
 
-__all__ = ["FMU", "ModelDescription", "Variable", "read_model_description", "platform_folder"]
+__all__ = ["FMU", "fmu_class", "ModelDescription", "Variable", "read_model_description", "platform_folder"]
 
 _STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 
@@ -421,6 +423,20 @@ class FMU(Subsystem):
         self._x = (ctypes.c_double * self._n)(*saved[1:].tolist())
         self._call("fmi2SetTime", self._c, self._t)
         self._call("fmi2SetContinuousStates", self._c, self._x, self._n)
+
+
+def fmu_class(path: Path) -> type[FMU]:
+    """The subsystem class of one FMU file (what ``source = "part.fmu"`` names): :class:`FMU` with ``fmu``
+    fixed to ``path``; the system file passes the other parameters."""
+
+    class BoundFMU(FMU):
+        def __init__(self, integrator: str = "euler", substeps: int = 1,
+                     start: Mapping[str, float] | None = None) -> None:
+            super().__init__(fmu=str(path), integrator=integrator, substeps=substeps, start=start)
+
+    BoundFMU.__name__ = BoundFMU.__qualname__ = f"FMU[{path.name}]"
+    BoundFMU.__module__ = __name__
+    return BoundFMU
 
 
 def _release(functions: Mapping[str, object], component: int, directory: Path) -> None:

@@ -182,16 +182,19 @@ def _target_from_here(source: str, base_dir: Path) -> str:
     """A subsystem's source as ``cosim serve`` takes it from the current directory (a file path in the
     system file is relative to the file)."""
     target = _absolute_target(source, base_dir)
-    location, _, cls = target.rpartition(":")
+    location, sep, cls = target.rpartition(":") if not target.lower().endswith(".fmu") else (target, "", "")
     if not Path(location).is_absolute():  # a module
         return target
     try:
-        return f"{Path(location).relative_to(Path.cwd())}:{cls}"
+        return f"{Path(location).relative_to(Path.cwd())}{sep}{cls}"
     except ValueError:
         return target
 
 
 def _absolute_target(source: str, base_dir: Path) -> str:
+    if source.lower().endswith(".fmu"):
+        path = Path(source)
+        return str((path if path.is_absolute() else base_dir / path).resolve())
     location, _, cls = source.rpartition(":")
     if location.endswith(".py") or "/" in location or "\\" in location:
         path = Path(location)

@@ -1,4 +1,5 @@
-"""Find a supplier's class from a target string: ``path/to/file.py:Class`` or ``package.module:Class``."""
+"""Find a supplier's class from a target string: ``path/to/file.py:Class``, ``package.module:Class``, or
+``path/to/part.fmu`` (an FMI 2.0 Model Exchange FMU, served by :class:`cosim_bus.fmi.FMU`)."""
 
 from __future__ import annotations
 
@@ -27,9 +28,12 @@ def load_class(target: str, base_dir: Path | None = None, field: str = "source")
     ConfigError
         Naming ``field`` when the file, module or class cannot be found or is not a Subsystem.
     """
+    if target.lower().endswith(".fmu"):
+        return _fmu_class(target, base_dir, field)
     location, sep, cls_name = target.rpartition(":")
     if not sep or not location or not cls_name:
-        raise ConfigError(f"{field}: {target!r} is not of the form 'path/to/file.py:Class' or 'module:Class'")
+        raise ConfigError(f"{field}: {target!r} is not of the form 'path/to/file.py:Class', 'module:Class' or "
+                          "'path/to/part.fmu'")
     if location.endswith(".py") or "/" in location or "\\" in location:
         path = Path(location)
         if not path.is_absolute() and base_dir is not None:
@@ -62,6 +66,19 @@ def load_class(target: str, base_dir: Path | None = None, field: str = "source")
     if not (inspect.isclass(cls) and issubclass(cls, Subsystem)):
         raise ConfigError(f"{field}: {target!r} is not a subclass of cosim_bus.Subsystem")
     return cls
+
+
+def _fmu_class(target: str, base_dir: Path | None, field: str) -> type[Subsystem]:
+    """A :class:`cosim_bus.fmi.FMU` subclass bound to the FMU file ``target`` (its parameters: the rest)."""
+    path = Path(target)
+    if not path.is_absolute() and base_dir is not None:
+        path = base_dir / path
+    path = path.resolve()
+    if not path.is_file():
+        raise ConfigError(f"{field}: file {path} does not exist (from {target!r})")
+    from ..fmi import fmu_class
+
+    return fmu_class(path)
 
 
 def parameter_names(cls: type[Subsystem]) -> list[str]:

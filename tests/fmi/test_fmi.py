@@ -86,15 +86,18 @@ def test_two_instances_do_not_share_state(fmu_path):
     assert a.derivatives() != b.derivatives()
 
 
-@pytest.mark.parametrize("zquery", ["window", "exact"])
-def test_a_run_with_the_fmu_equals_the_python_subsystem(fmu_path, tmp_path, zquery):
+@pytest.mark.parametrize("zquery, form", [("window", "file"), ("exact", "file"), ("window", "class")])
+def test_a_run_with_the_fmu_equals_the_python_subsystem(fmu_path, tmp_path, zquery, form):
+    """The FMU named as the source (``source = "part.fmu"``) or as the class's parameter."""
     common = ["--no-plots", "--transport", "memory", "--set", f"coordinator.zquery={zquery}",
               "--set", "coordinator.jacobian=fd"]
     py = cosim("run", "examples/paper/fig6a.toml", "--out", str(tmp_path / "py"), *common)
-    fmu = cosim("run", "examples/fmu/fig6a.toml", "--out", str(tmp_path / "fmu"), *common,
-                "--set", f"subsystem.A.parameters.fmu={json.dumps(str(fmu_path))}")
+    named = (["--set", f"subsystem.A.source={json.dumps(str(fmu_path))}"] if form == "file" else
+             ["--set", "subsystem.A.source=cosim_bus.fmi:FMU",
+              "--set", f"subsystem.A.parameters.fmu={json.dumps(str(fmu_path))}"])
+    fmu = cosim("run", "examples/fmu/fig6a.toml", "--out", str(tmp_path / "fmu"), *common, *named)
     assert py.returncode == 0 and fmu.returncode == 0, fmu.stdout + fmu.stderr
-    assert "subsystem A: cosim_bus.fmi:FMU; outputs y (q=2)" in fmu.stdout
+    assert "outputs y (q=2)" in fmu.stdout
     np.testing.assert_array_equal(results(tmp_path / "fmu"), results(tmp_path / "py"))
 
 
@@ -166,9 +169,19 @@ def test_bad_files_and_parameters_are_refused_with_the_reason(tmp_path, fmu_path
         assert message in str(exc.value), (params, str(exc.value))
 
 
-def test_a_wrong_fmu_stops_the_run_before_step_0(tmp_path):
+@pytest.mark.parametrize("transport", ["memory", "zenoh"])
+def test_a_wrong_fmu_stops_the_run_before_step_0(tmp_path, transport):
     (tmp_path / "text.fmu").write_text("hello")
-    proc = cosim("run", "examples/fmu/fig6a.toml", "--out", str(tmp_path / "out"), "--transport", "memory",
-                 "--set", f"subsystem.A.parameters.fmu={json.dumps(str(tmp_path / 'text.fmu'))}")
+    proc = cosim("run", "examples/fmu/fig6a.toml", "--out", str(tmp_path / "out"), "--transport", transport,
+                 "--set", f"subsystem.A.source={json.dumps(str(tmp_path / 'text.fmu'))}")
     assert proc.returncode == 2, proc.stdout + proc.stderr
-    assert "subsystem.A.parameters: FMU: fmu:" in proc.stderr and "is not an FMU (not a zip archive)" in proc.stderr
+    assert f"subsystem.A.parameters: FMU[text.fmu]: fmu: {tmp_path / 'text.fmu'} is not an FMU (not a zip " \
+        "archive)" in proc.stderr
+    assert not (tmp_path / "out" / "results.csv").exists()
+
+
+def test_a_missing_fmu_file_is_a_configuration_error(tmp_path):
+    proc = cosim("run", "examples/fmu/fig6a.toml", "--out", str(tmp_path / "out"), "--transport", "memory",
+                 "--set", "subsystem.A.source=nope.fmu")
+    assert proc.returncode == 2
+    assert f"subsystem.A.source: file {ROOT / 'examples' / 'fmu' / 'nope.fmu'} does not exist" in proc.stderr
