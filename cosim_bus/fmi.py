@@ -25,8 +25,10 @@ How the contract is met from what an FMU exposes:
   inputs held, calling ``fmi2GetDerivatives``; ``save_state`` / ``restore_state`` keep time and states,
   so a run can resume after the service restarts.
 
+Events: an FMU with event indicators or time events is refused unless ``events = "at-steps"``, which
+handles them at the macro-step boundaries (an event inside a step takes effect at its end).
+
 Limits, refused with a message when met: FMI 2.0 Model Exchange only (not Co-Simulation, not FMI 3.0);
-no event indicators and no event requests (a model with events needs an event-locating integrator);
 binaries for this platform (``binaries/linux64/*.so``, ``darwin64/*.dylib`` or ``win64/*.dll``). Each
 instance extracts the FMU into a directory of its own, so two instances never share the library's globals.
 """
@@ -202,6 +204,8 @@ _SIGNATURES = {  # name: argument types (every one returns fmi2Status)
     "fmi2SetContinuousStates": (_P, _REALS, _S),
     "fmi2GetContinuousStates": (_P, _REALS, _S),
     "fmi2GetDerivatives": (_P, _REALS, _S),
+    "fmi2EnterEventMode": (_P,),
+    "fmi2GetEventIndicators": (_P, _REALS, _S),
 }
 
 
@@ -253,10 +257,15 @@ class FMU(Subsystem):
         Integrator steps per macro step.
     start
         Start values to set before initialization, by variable name (parameters, states, inputs).
+    events
+        ``"refuse"`` (the default): an FMU with event indicators or time events is refused.
+        ``"at-steps"``: events are handled at the macro-step boundaries: after each step, a sign change of
+        an event indicator, a time event passed or the FMU's own request starts an event iteration there
+        (an event inside a step takes effect at its end, as with any fixed-step integrator).
     """
 
     def __init__(self, fmu: str = "", integrator: str = "euler", substeps: int = 1,
-                 start: Mapping[str, float] | None = None) -> None:
+                 start: Mapping[str, float] | None = None, events: str = "refuse") -> None:
         if not fmu:
             raise ValueError('fmu: give the path of an FMI 2.0 Model Exchange FMU (parameters = { fmu = "part.fmu" })')
         path = Path(fmu)
@@ -280,9 +289,14 @@ class FMU(Subsystem):
         if not md.model_identifier:
             raise ValueError(f"fmu: {path.name} is not a Model Exchange FMU (no <ModelExchange> element); "
                              "cosim_bus.fmi needs Model Exchange to evaluate derivatives at trial inputs")
-        if md.event_indicators:
-            raise ValueError(f"fmu: {path.name} has {md.event_indicators} event indicators; cosim_bus.fmi runs "
-                             "FMUs without events only")
+        if events not in ("refuse", "at-steps"):
+            raise ValueError(f'events must be "refuse" or "at-steps", got {events!r}')
+        self._events = events
+        if md.event_indicators and events == "refuse":
+            raise ValueError(f"fmu: {path.name} has {md.event_indicators} event indicator"
+                             f"{'s' if md.event_indicators > 1 else ''}: set "
+                             'parameters.events = "at-steps" to handle its events at the macro-step boundaries '
+                             "(an event inside a step then takes effect at its end)")
         folder, suffix = platform_folder()
         lib = self._dir / "binaries" / folder / f"{md.model_identifier}{suffix}"
         if not lib.is_file():
@@ -339,14 +353,14 @@ class FMU(Subsystem):
             self._set([var.vr], [float(value)], f"start value of {name!r}")
         self._call("fmi2EnterInitializationMode", self._c)
         self._call("fmi2ExitInitializationMode", self._c)
-        info = _EventInfo(newDiscreteStatesNeeded=1)
-        for _ in range(100):  # the event iteration that ends initialization
-            self._call("fmi2NewDiscreteStates", self._c, ctypes.byref(info))
-            if not info.newDiscreteStatesNeeded:
-                break
-        else:
-            raise ValueError(f"fmu: {path.name} did not settle its discrete states at initialization")
-        self._call("fmi2EnterContinuousTimeMode", self._c)
+        self._n_ev = md.event_indicators
+        self._z = (ctypes.c_double * self._n_ev)()
+        self._next_event: float | None = None
+        self.events_handled = 0
+        self._settle()  # the event iteration that ends initialization
+        if self._next_event is not None and events == "refuse":
+            raise ValueError(f"fmu: {path.name} schedules a time event at t = {self._next_event:g}: set "
+                             'parameters.events = "at-steps" to handle its events at the macro-step boundaries')
         self._call("fmi2GetContinuousStates", self._c, self._x, self._n)
 
     # -- FMI calls -------------------------------------------------------------------------------------
@@ -355,6 +369,30 @@ class FMU(Subsystem):
         if status >= 2:  # fmi2Discard (the values are not valid), fmi2Error, fmi2Fatal
             raise RuntimeError(f"the FMU's {name} returned fmi2{_STATUS[status] if status < 6 else status} "
                                "(its log lines, if any, are in this service's output)")
+
+    def _settle(self) -> None:
+        """Iterate the FMU's discrete states (it is in event mode), then return to continuous time."""
+        info = _EventInfo(newDiscreteStatesNeeded=1)
+        for _ in range(100):
+            self._call("fmi2NewDiscreteStates", self._c, ctypes.byref(info))
+            if info.terminateSimulation:
+                raise RuntimeError(f"the FMU asked to terminate the simulation at t = {self._t:g}")
+            if not info.newDiscreteStatesNeeded:
+                break
+        else:
+            raise RuntimeError(f"the FMU did not settle its discrete states in 100 iterations at t = {self._t:g}")
+        self._call("fmi2EnterContinuousTimeMode", self._c)
+        if info.valuesOfContinuousStatesChanged:
+            self._call("fmi2GetContinuousStates", self._c, self._x, self._n)
+        self._next_event = float(info.nextEventTime) if info.nextEventTimeDefined else None
+        if self._n_ev:
+            self._call("fmi2GetEventIndicators", self._c, self._z, self._n_ev)
+
+    def _event(self) -> None:
+        """An event at the current time: event mode, the event iteration, continuous time again."""
+        self._call("fmi2EnterEventMode", self._c)
+        self._settle()
+        self.events_handled += 1
 
     def _set(self, vrs: list[int], values: list[float], what: str) -> None:
         n = len(vrs)
@@ -392,9 +430,19 @@ class FMU(Subsystem):
         self._call("fmi2CompletedIntegratorStep", self._c, 1, ctypes.byref(event), ctypes.byref(terminate))
         if terminate.value:
             raise RuntimeError(f"the FMU asked to terminate the simulation at t = {self._t:g}")
-        if event.value:
-            raise RuntimeError(f"the FMU asked for event handling at t = {self._t:g}, which cosim_bus.fmi does "
-                               "not do (FMUs without events only)")
+        if self._events == "refuse":
+            if event.value:
+                raise RuntimeError(f"the FMU asked for event handling at t = {self._t:g}: set "
+                                   'parameters.events = "at-steps" to handle its events at the step boundaries')
+            return
+        crossed = False
+        if self._n_ev:
+            before = self._z[:]
+            self._call("fmi2GetEventIndicators", self._c, self._z, self._n_ev)
+            crossed = any((a > 0) != (b > 0) for a, b in zip(before, self._z[:]))
+        passed = self._next_event is not None and self._t >= self._next_event
+        if event.value or crossed or passed:
+            self._event()
 
     def derivatives(self) -> dict[str, list[float]]:
         if len(self._d_vals):
@@ -423,6 +471,8 @@ class FMU(Subsystem):
         self._x = (ctypes.c_double * self._n)(*saved[1:].tolist())
         self._call("fmi2SetTime", self._c, self._t)
         self._call("fmi2SetContinuousStates", self._c, self._x, self._n)
+        if self._events == "at-steps":  # modes follow from the restored states (discrete states are not saved)
+            self._event()
 
 
 def fmu_class(path: Path) -> type[FMU]:
@@ -431,8 +481,8 @@ def fmu_class(path: Path) -> type[FMU]:
 
     class BoundFMU(FMU):
         def __init__(self, integrator: str = "euler", substeps: int = 1,
-                     start: Mapping[str, float] | None = None) -> None:
-            super().__init__(fmu=str(path), integrator=integrator, substeps=substeps, start=start)
+                     start: Mapping[str, float] | None = None, events: str = "refuse") -> None:
+            super().__init__(fmu=str(path), integrator=integrator, substeps=substeps, start=start, events=events)
 
     BoundFMU.__name__ = BoundFMU.__qualname__ = f"FMU[{path.name}]"
     BoundFMU.__module__ = __name__

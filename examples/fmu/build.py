@@ -1,8 +1,9 @@
 """Build the example FMUs of this folder from their C sources: ``python examples/fmu/build.py [--out DIR]``.
 
 Each subfolder holding ``<name>.c`` and ``modelDescription.xml`` becomes ``<name>.fmu`` (FMI 2.0 Model
-Exchange, a binary for this platform only), written next to this file or into ``--out``. Needs a C
-compiler (``cc``, or the one in ``$CC``).
+Exchange, a binary for this platform only), written next to this file or into ``--out``; the functions all
+examples implement alike (``fmi2_stubs.c``) and the types (``fmi2.h``) are compiled in. Needs a C compiler
+(``cc``, or the one in ``$CC``).
 """
 
 from __future__ import annotations
@@ -27,7 +28,8 @@ def compiler() -> str | None:
 
 
 def build(source_dir: Path, out_dir: Path) -> Path:
-    """Compile ``source_dir/<name>.c`` and pack it with its modelDescription.xml into ``out_dir/<name>.fmu``."""
+    """Compile ``source_dir/<name>.c`` and pack it with its modelDescription.xml into ``out_dir/<name>.fmu``
+    (``source_dir`` may lie elsewhere: the tests build their own models this way)."""
     cc = compiler()
     if cc is None:
         raise RuntimeError("no C compiler found: install one (e.g. apt install gcc) or set $CC")
@@ -36,7 +38,7 @@ def build(source_dir: Path, out_dir: Path) -> Path:
     with tempfile.TemporaryDirectory() as tmp:
         lib = Path(tmp) / f"{name}{suffix}"
         flags = ["-shared", "-fPIC", "-O2", "-Wall", "-Wextra"] + ([] if sys.platform == "darwin" else ["-lm"])
-        cmd = [cc, str(source_dir / f"{name}.c"), "-o", str(lib), *flags]
+        cmd = [cc, str(source_dir / f"{name}.c"), str(HERE / "fmi2_stubs.c"), f"-I{HERE}", "-o", str(lib), *flags]
         done = subprocess.run(cmd, capture_output=True, text=True)
         if done.returncode != 0:
             raise RuntimeError(f"{' '.join(cmd)} failed:\n{done.stderr}")
@@ -45,7 +47,8 @@ def build(source_dir: Path, out_dir: Path) -> Path:
         with zipfile.ZipFile(fmu, "w", zipfile.ZIP_DEFLATED) as z:
             z.write(source_dir / "modelDescription.xml", "modelDescription.xml")
             z.write(lib, f"binaries/{folder}/{name}{suffix}")
-            z.write(source_dir / f"{name}.c", f"sources/{name}.c")
+            for source in (source_dir / f"{name}.c", HERE / "fmi2_stubs.c", HERE / "fmi2.h"):
+                z.write(source, f"sources/{source.name}")
     return fmu
 
 

@@ -132,7 +132,7 @@ def _fmu_with(tmp_path: Path, xml: str, binary: bytes | None = b"not a library",
     (('<ModelExchange modelIdentifier="paper_a"/>', '<CoSimulation modelIdentifier="paper_a"/>'),
      "is not a Model Exchange FMU (no <ModelExchange> element)"),
     (('numberOfEventIndicators="0"', 'numberOfEventIndicators="2"'),
-     "has 2 event indicators; cosim_bus.fmi runs FMUs without events only"),
+     'has 2 event indicators: set parameters.events = "at-steps" to handle its events at the macro-step'),
     (('dependencies="1 2 5 7"', 'dependencies="1 2 5"'),
      "output 'y': y^(2) = der(x2) depends on no input (modelDescription.xml, ModelStructure)"),
     (('<fmiModelDescription', '<fmiModelDescription x="'), "modelDescription.xml is not valid XML"),
@@ -185,3 +185,46 @@ def test_a_missing_fmu_file_is_a_configuration_error(tmp_path):
                  "--set", "subsystem.A.source=nope.fmu")
     assert proc.returncode == 2
     assert f"subsystem.A.source: file {ROOT / 'examples' / 'fmu' / 'nope.fmu'} does not exist" in proc.stderr
+
+
+def end_stop_reference(steps: int, dt: float, u: float, k: float = 10.0) -> list[float]:
+    """The end stop of examples/fmu/end_stop with its events at the step boundaries, in Python."""
+    x, contact, out = 0.0, 0, []
+    for _ in range(steps):
+        before = x - 1.0
+        x = x + dt * (u - contact * k * (x - 1.0))
+        if (before > 0) != (x - 1.0 > 0):
+            contact = int(x > 1.0)
+        out.append(x)
+    return out
+
+
+@pytest.fixture(scope="module")
+def end_stop(tmp_path_factory) -> Path:
+    if build.compiler() is None:
+        pytest.skip("no C compiler to build the example FMU")
+    return build.build(ROOT / "examples" / "fmu" / "end_stop", tmp_path_factory.mktemp("fmu"))
+
+
+def test_an_fmu_with_events_needs_them_asked_for(end_stop):
+    with pytest.raises(ValueError) as exc:
+        FMU(fmu=str(end_stop))
+    assert 'has 1 event indicator: set parameters.events = "at-steps"' in str(exc.value)
+    with pytest.raises(ValueError, match='events must be "refuse" or "at-steps", got \'always\''):
+        FMU(fmu=str(end_stop), events="always")
+
+
+def test_events_are_handled_at_the_step_boundaries(end_stop):
+    sub = FMU(fmu=str(end_stop), events="at-steps")
+    assert [(o.name, o.order) for o in sub.describe().outputs] == [("y", 1)]
+    got = []
+    for k in range(60):
+        sub.step(0.05 * k, 0.05, {"u": 1.0})
+        got.append(sub.derivatives()["y"][0])
+    assert got == end_stop_reference(60, 0.05, 1.0)  # bit for bit, the contact switched where it crossed
+    assert sub.events_handled >= 1 and got[-1] == pytest.approx(1.1, abs=1e-3)  # resting on the stop
+    assert sub.top({"u": 2.0}) == {"y": 2.0 - 10.0 * (got[-1] - 1.0)}  # in contact: the stop pushes back
+    saved = sub.save_state()
+    fresh = FMU(fmu=str(end_stop), events="at-steps")  # as after a restart of the service
+    fresh.restore_state(saved)
+    assert fresh.top({"u": 2.0}) == sub.top({"u": 2.0})  # the contact follows from the restored state
