@@ -35,12 +35,7 @@ def load_class(target: str, base_dir: Path | None = None, field: str = "source")
         raise ConfigError(f"{field}: {target!r} is not of the form 'path/to/file.py:Class', 'module:Class' or "
                           "'path/to/part.fmu'")
     if location.endswith(".py") or "/" in location or "\\" in location:
-        path = Path(location)
-        if not path.is_absolute() and base_dir is not None:
-            path = base_dir / path
-        path = path.resolve()
-        if not path.is_file():
-            raise ConfigError(f"{field}: file {path} does not exist (from {target!r})")
+        path = _existing_file(location, base_dir, field, target)
         digest = hashlib.sha1(str(path).encode()).hexdigest()[:10]
         mod_name = f"cosim_supplier_{path.stem}_{digest}"
         module = sys.modules.get(mod_name)
@@ -68,17 +63,22 @@ def load_class(target: str, base_dir: Path | None = None, field: str = "source")
     return cls
 
 
-def _fmu_class(target: str, base_dir: Path | None, field: str) -> type[Subsystem]:
-    """A :class:`cosim_bus.fmi.FMU` subclass bound to the FMU file ``target`` (its parameters: the rest)."""
-    path = Path(target)
+def _existing_file(location: str, base_dir: Path | None, field: str, target: str) -> Path:
+    """``location`` resolved against ``base_dir`` when relative; ConfigError if no such file."""
+    path = Path(location)
     if not path.is_absolute() and base_dir is not None:
         path = base_dir / path
     path = path.resolve()
     if not path.is_file():
         raise ConfigError(f"{field}: file {path} does not exist (from {target!r})")
+    return path
+
+
+def _fmu_class(target: str, base_dir: Path | None, field: str) -> type[Subsystem]:
+    """A :class:`cosim_bus.fmi.FMU` subclass bound to the FMU file ``target`` (its parameters: the rest)."""
     from ..fmi import fmu_class
 
-    return fmu_class(path)
+    return fmu_class(_existing_file(target, base_dir, field, target))
 
 
 def parameter_names(cls: type[Subsystem]) -> list[str]:

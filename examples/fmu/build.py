@@ -1,9 +1,9 @@
 """Build the example FMUs of this folder from their C sources: ``python examples/fmu/build.py [--out DIR]``.
 
 Each subfolder holding ``<name>.c`` and ``modelDescription.xml`` becomes ``<name>.fmu`` (FMI 2.0 Model
-Exchange, a binary for this platform only), written next to this file or into ``--out``; the functions all
-examples implement alike (``fmi2_stubs.c``) and the types (``fmi2.h``) are compiled in. Needs a C compiler
-(``cc``, or the one in ``$CC``).
+Exchange, a binary for this platform only), written next to this file or into ``--out``. What all examples
+share (``fmi2.h``, ``fmi2_model.h``, ``fmi2_stubs.c``) is compiled in. Needs a C compiler (``cc``, or the
+one in ``$CC``).
 """
 
 from __future__ import annotations
@@ -47,7 +47,7 @@ def build(source_dir: Path, out_dir: Path) -> Path:
         with zipfile.ZipFile(fmu, "w", zipfile.ZIP_DEFLATED) as z:
             z.write(source_dir / "modelDescription.xml", "modelDescription.xml")
             z.write(lib, f"binaries/{folder}/{name}{suffix}")
-            for source in (source_dir / f"{name}.c", HERE / "fmi2_stubs.c", HERE / "fmi2.h"):
+            for source in (source_dir / f"{name}.c", HERE / "fmi2_stubs.c", HERE / "fmi2_model.h", HERE / "fmi2.h"):
                 z.write(source, f"sources/{source.name}")
     return fmu
 

@@ -1,0 +1,118 @@
+/* The model-specific FMI 2.0 Model Exchange functions, written once for the example FMUs of this folder.
+ *
+ * A model defines, before including this file:
+ *   GUID            its guid (as in modelDescription.xml)
+ *   NVR             number of value references: every Real variable is m->v[vr]
+ *   NX              number of continuous states, NZ number of event indicators (0: none)
+ *   STATES, DERIVS  static const unsigned arrays of NX value references: the states and their derivatives
+ *   START           static const double array of NVR start values
+ * and, after it, the functions declared below: the equations (derivatives and other computed variables
+ * from the states and inputs), which value references may be set, the discrete-state update of the event
+ * iteration, and the event indicators. `mode` is the model's one discrete state, changed only by
+ * update_discrete.
+ */
+
+#ifndef COSIM_EXAMPLE_FMI2_MODEL_H
+#define COSIM_EXAMPLE_FMI2_MODEL_H
+
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmi2.h"
+
+typedef struct {
+    double v[NVR];
+    double time;
+    int mode;
+} Model;
+
+static void compute(Model *m);                /* the computed variables, from states, inputs and mode */
+static int settable(fmi2ValueReference vr);   /* whether fmi2SetReal may set vr */
+static void update_discrete(Model *m);        /* the event iteration's update of mode */
+static void indicators(const Model *m, double z[]);
+
+fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String resources,
+                              const fmi2CallbackFunctions *functions, fmi2Boolean visible, fmi2Boolean logging) {
+    (void)name; (void)resources; (void)visible; (void)logging;
+    if (type != fmi2ModelExchange || guid == NULL || strcmp(guid, GUID) != 0 || functions == NULL) return NULL;
+    Model *m = (Model *)calloc(1, sizeof(Model));
+    if (m == NULL) return NULL;
+    memcpy(m->v, START, sizeof(m->v));
+    return m;
+}
+
+void fmi2FreeInstance(fmi2Component c) { free(c); }
+
+fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDefined, fmi2Real tol, fmi2Real start,
+                               fmi2Boolean stopDefined, fmi2Real stop) {
+    (void)tolDefined; (void)tol; (void)stopDefined; (void)stop;
+    ((Model *)c)->time = start;
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real value[]) {
+    Model *m = (Model *)c;
+    compute(m);
+    for (size_t i = 0; i < n; i++) {
+        if (vr[i] >= NVR) return fmi2Error;
+        value[i] = m->v[vr[i]];
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real value[]) {
+    Model *m = (Model *)c;
+    for (size_t i = 0; i < n; i++) {
+        if (vr[i] >= NVR || !settable(vr[i])) return fmi2Error;
+        m->v[vr[i]] = value[i];
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2EnterEventMode(fmi2Component c) { (void)c; return fmi2OK; }
+
+fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *info) {
+    memset(info, 0, sizeof(*info));
+    update_discrete((Model *)c);
+    return fmi2OK;
+}
+
+fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean noPrior, fmi2Boolean *event,
+                                       fmi2Boolean *terminate) {
+    (void)c; (void)noPrior;
+    *event = 0;
+    *terminate = 0;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetTime(fmi2Component c, fmi2Real t) { ((Model *)c)->time = t; return fmi2OK; }
+
+fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t n) {
+    Model *m = (Model *)c;
+    if (n != NX) return fmi2Error;
+    for (size_t i = 0; i < n; i++) m->v[STATES[i]] = x[i];
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t n) {
+    Model *m = (Model *)c;
+    if (n != NX) return fmi2Error;
+    for (size_t i = 0; i < n; i++) x[i] = m->v[STATES[i]];
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real dx[], size_t n) {
+    Model *m = (Model *)c;
+    if (n != NX) return fmi2Error;
+    compute(m);
+    for (size_t i = 0; i < n; i++) dx[i] = m->v[DERIVS[i]];
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real z[], size_t n) {
+    if (n != NZ) return fmi2Error;
+    if (n) indicators((const Model *)c, z);
+    return fmi2OK;
+}
+
+#endif
