@@ -159,8 +159,12 @@ def _finish(summary: Any, out: Path, plots_wanted: bool) -> int:
           + (f" ({summary.queries_per_step:.3g} bus queries: the requests to "
              + "; ".join(_some(g) for g in summary.batches.values()) + " go in one query per process)"
              if summary.batches else ""))
-    print(f"  {verdict} (tol {summary.tol:g}): late max|g| = {_fmt(summary.late_max_abs_g)}, "
-          f"late max|s| = {_fmt(summary.late_max_abs_s)}, max|s| = {_fmt(summary.max_abs_s)}; final {z}")
+    if summary.status == "completed":
+        print(f"  {verdict} (tol {summary.tol:g}): late max|g| = {_fmt(summary.late_max_abs_g)}, "
+              f"late max|s| = {_fmt(summary.late_max_abs_s)}, max|s| = {_fmt(summary.max_abs_s)}; final {z}")
+    else:  # the second half ("late") was not reached, or not in full: what the kept steps show
+        print(f"  kept {summary.steps} of {summary.steps_planned} steps (to t = {summary.t_reached:.6g} s): "
+              f"max|g| = {_fmt(summary.max_abs_g)}, max|s| = {_fmt(summary.max_abs_s)}; last {z}")
     if summary.diagnosis and summary.status == "completed":
         print(f"  {summary.diagnosis}")
     files = ["results.csv", "summary.json"] + [p.name for p in plots]

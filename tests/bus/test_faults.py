@@ -175,6 +175,7 @@ def test_run_says_how_a_service_process_ended(tmp_path):
     assert summary["message"] in proc.stdout  # the console says the same
     check_kept_rows(out, summary)
     assert summary["steps"] == 20  # the step from t = 2 was never taken
+    assert "  kept 20 of 100 steps (to t = 2 s): max|g| = " in proc.stdout
 
 
 def test_run_says_a_service_process_was_killed(tmp_path):
