@@ -21,6 +21,8 @@ How the contract is met from what an FMU exposes:
   it, evaluated at trial inputs without touching the states. An output that is not a state has q = 0.
   (Modelica tools write ``der(s) = v`` with v a state as an alias of v, which is what makes such chains.)
   When the model structure lists dependencies, y^(q) must depend on an input, else the FMU is refused;
+* d y^(q) / d u comes from ``fmi2GetDirectionalDerivative`` when the FMU provides it and is named as the
+  source (``source = "part.fmu"``); otherwise the coordinator takes central differences of y^(q);
 * ``step`` integrates the FMU's continuous states with the chosen integrator (cosim_bus.integrators),
   inputs held, calling ``fmi2GetDerivatives``; ``save_state`` / ``restore_state`` keep time and states,
   so a run can resume after the service restarts.
@@ -81,6 +83,7 @@ class ModelDescription:
     guid: str
     model_identifier: str  # of the ModelExchange element; "" if the FMU has none
     event_indicators: int
+    directional_derivatives: bool  # providesDirectionalDerivative of the ModelExchange element
     variables: tuple[Variable, ...]
     derivatives: tuple[int, ...]  # indices of der(x) in state order (ModelStructure/Derivatives)
     dependencies: Mapping[int, tuple[int, ...] | None]  # index -> indices it depends on (None: not listed)
@@ -154,6 +157,8 @@ def read_model_description(text: bytes | str) -> ModelDescription:
     return ModelDescription(fmi_version=version, model_name=root.get("modelName", ""), guid=root.get("guid", ""),
                             model_identifier=me.get("modelIdentifier", "") if me is not None else "",
                             event_indicators=int(root.get("numberOfEventIndicators", "0")),
+                            directional_derivatives=me is not None
+                            and me.get("providesDirectionalDerivative", "false") == "true",
                             variables=tuple(variables), derivatives=tuple(derivatives),
                             dependencies=dependencies)
 
@@ -206,6 +211,7 @@ _SIGNATURES = {  # name: argument types (every one returns fmi2Status)
     "fmi2GetDerivatives": (_P, _REALS, _S),
     "fmi2EnterEventMode": (_P,),
     "fmi2GetEventIndicators": (_P, _REALS, _S),
+    "fmi2GetDirectionalDerivative": (_P, _VRS, _S, _VRS, _S, _REALS, _REALS),
 }
 
 
@@ -460,6 +466,19 @@ class FMU(Subsystem):
         self._call("fmi2GetReal", self._c, self._top_vrs, len(self._outputs), self._top_vals)
         return {o.name: v for o, v in zip(self._outputs, self._top_vals[:])}
 
+    def _directional_jacobian(self, u: Mapping[str, float]) -> dict[str, dict[str, float]]:
+        """d y^(q) / d u at the trial inputs, from ``fmi2GetDirectionalDerivative`` (one input at a time)."""
+        self._set_inputs(u)
+        n_out = len(self._outputs)
+        seed, column = (ctypes.c_double * 1)(1.0), (ctypes.c_double * n_out)()
+        out: dict[str, dict[str, float]] = {o.name: {} for o in self._outputs}
+        for v in self._inputs:
+            self._call("fmi2GetDirectionalDerivative", self._c, self._top_vrs, n_out,
+                       (ctypes.c_uint * 1)(v.vr), 1, seed, column)
+            for o, value in zip(self._outputs, column[:]):
+                out[o.name][v.name] = value
+        return out
+
     def save_state(self) -> bytes:
         return np.array([self._t, *self._x[:]], dtype=float).tobytes()
 
@@ -477,16 +496,29 @@ class FMU(Subsystem):
 
 def fmu_class(path: Path) -> type[FMU]:
     """The subsystem class of one FMU file (what ``source = "part.fmu"`` names): :class:`FMU` with ``fmu``
-    fixed to ``path``; the system file passes the other parameters."""
+    fixed to ``path``; the system file passes the other parameters. When the FMU provides directional
+    derivatives, the class offers d y^(q) / d u from them (``top_jacobian``)."""
 
     class BoundFMU(FMU):
         def __init__(self, integrator: str = "euler", substeps: int = 1,
                      start: Mapping[str, float] | None = None, events: str = "refuse") -> None:
             super().__init__(fmu=str(path), integrator=integrator, substeps=substeps, start=start, events=events)
 
+    if _provides_directional_derivatives(path):
+        BoundFMU.top_jacobian = FMU._directional_jacobian  # type: ignore[method-assign]
     BoundFMU.__name__ = BoundFMU.__qualname__ = f"FMU[{path.name}]"
     BoundFMU.__module__ = __name__
     return BoundFMU
+
+
+def _provides_directional_derivatives(path: Path) -> bool:
+    """Whether the FMU at ``path`` says it provides directional derivatives (False if it cannot be read:
+    the instance then says what is wrong)."""
+    try:
+        with zipfile.ZipFile(path) as z:
+            return read_model_description(z.read("modelDescription.xml")).directional_derivatives
+    except (zipfile.BadZipFile, KeyError, ValueError, OSError):
+        return False
 
 
 def _release(functions: Mapping[str, object], component: int, directory: Path) -> None:

@@ -7,9 +7,9 @@
  *   STATES, DERIVS  static const unsigned arrays of NX value references: the states and their derivatives
  *   START           static const double array of NVR start values
  * and, after it, the functions declared below: the equations (derivatives and other computed variables
- * from the states and inputs), which value references may be set, the discrete-state update of the event
- * iteration, and the event indicators. `mode` is the model's one discrete state, changed only by
- * update_discrete.
+ * from the states and inputs), their partial derivatives (for fmi2GetDirectionalDerivative), which value
+ * references may be set, the discrete-state update of the event iteration, and the event indicators.
+ * `mode` is the model's one discrete state, changed only by update_discrete.
  */
 
 #ifndef COSIM_EXAMPLE_FMI2_MODEL_H
@@ -30,6 +30,7 @@ static void compute(Model *m);                /* the computed variables, from st
 static int settable(fmi2ValueReference vr);   /* whether fmi2SetReal may set vr */
 static void update_discrete(Model *m);        /* the event iteration's update of mode */
 static void indicators(const Model *m, double z[]);
+static double partial(fmi2ValueReference unknown, fmi2ValueReference known, const Model *m); /* d unknown/d known */
 
 fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String resources,
                               const fmi2CallbackFunctions *functions, fmi2Boolean visible, fmi2Boolean logging) {
@@ -112,6 +113,17 @@ fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real dx[], size_t n) {
 fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real z[], size_t n) {
     if (n != NZ) return fmi2Error;
     if (n) indicators((const Model *)c, z);
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference unknown[], size_t n_unknown,
+                                        const fmi2ValueReference known[], size_t n_known, const fmi2Real seed[],
+                                        fmi2Real out[]) {
+    const Model *m = (const Model *)c;
+    for (size_t i = 0; i < n_unknown; i++) {
+        out[i] = 0.0;
+        for (size_t j = 0; j < n_known; j++) out[i] += partial(unknown[i], known[j], m) * seed[j];
+    }
     return fmi2OK;
 }
 

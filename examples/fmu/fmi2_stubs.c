@@ -1,5 +1,5 @@
 /* The FMI 2.0 functions the example FMUs of this folder implement alike: nothing to do, or not offered
- * (integer, boolean and string variables, FMU states, directional derivatives). Compiled into each FMU. */
+ * (integer, boolean and string variables, FMU states). Compiled into each FMU. */
 
 #include "fmi2.h"
 
@@ -47,12 +47,6 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte b[], 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t n, fmi2FMUstate *s) {
     (void)c; (void)b; (void)n; (void)s; return fmi2Error;
 }
-fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
-                                        const fmi2ValueReference z[], size_t nz, const fmi2Real dv[],
-                                        fmi2Real dz[]) {
-    (void)c; (void)u; (void)nu; (void)z; (void)nz; (void)dv; (void)dz; return fmi2Error;
-}
-
 fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c) { (void)c; return fmi2OK; }
 fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x[], size_t n) {
     (void)c;

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim_bus.fmi import FMU, read_model_description
+from cosim_bus.fmi import FMU, fmu_class, read_model_description
 from cosim_bus.runtime.results import read_results
 
 from ..conftest import load_script
@@ -48,6 +48,7 @@ def cosim(*args: str) -> subprocess.CompletedProcess[str]:
 def test_model_description_gives_the_states_and_the_chain_of_the_output():
     md = read_model_description(XML)
     assert (md.fmi_version, md.model_identifier, md.event_indicators) == ("2.0", "paper_a", 0)
+    assert md.directional_derivatives
     assert [x.name for x in md.states] == ["x1", "x2", "x3"]
     y = next(v for v in md.variables if v.causality == "output")
     chain, top = md.chain(y)
@@ -79,6 +80,14 @@ def test_the_fmu_meets_the_subsystem_contract(fmu_path):
     assert sub.derivatives() == before
 
 
+def test_directional_derivatives_give_the_jacobian_of_an_fmu_named_as_source(fmu_path):
+    bound = fmu_class(fmu_path)
+    assert bound.offers_jacobian() and not FMU.offers_jacobian()
+    sub, ref = bound(start={"x1": 0.5, "x2": -0.25, "x3": 2.0}), SubsystemA(x0=(0.5, -0.25, 2.0))
+    for u in (-1.2, 0.0, 0.3, 1.5):
+        assert sub.top_jacobian({"u": u}) == ref.top_jacobian({"u": u})
+
+
 def test_two_instances_do_not_share_state(fmu_path):
     a, b = FMU(fmu=str(fmu_path)), FMU(fmu=str(fmu_path))
     a.step(0.0, 0.1, {"u": 1.0})
@@ -86,11 +95,13 @@ def test_two_instances_do_not_share_state(fmu_path):
     assert a.derivatives() != b.derivatives()
 
 
-@pytest.mark.parametrize("zquery, form", [("window", "file"), ("exact", "file"), ("window", "class")])
-def test_a_run_with_the_fmu_equals_the_python_subsystem(fmu_path, tmp_path, zquery, form):
-    """The FMU named as the source (``source = "part.fmu"``) or as the class's parameter."""
+@pytest.mark.parametrize("zquery, form, jacobian", [("window", "file", "auto"), ("exact", "file", "auto"),
+                                                    ("exact", "class", "fd"), ("window", "class", "fd")])
+def test_a_run_with_the_fmu_equals_the_python_subsystem(fmu_path, tmp_path, zquery, form, jacobian):
+    """The FMU named as the source (``source = "part.fmu"``: its directional derivatives give d y''/du, as
+    the Python A's analytic one does) or as the class's parameter (central differences on both sides)."""
     common = ["--no-plots", "--transport", "memory", "--set", f"coordinator.zquery={zquery}",
-              "--set", "coordinator.jacobian=fd"]
+              "--set", f"coordinator.jacobian={jacobian}"]
     py = cosim("run", "examples/paper/fig6a.toml", "--out", str(tmp_path / "py"), *common)
     named = (["--set", f"subsystem.A.source={json.dumps(str(fmu_path))}"] if form == "file" else
              ["--set", "subsystem.A.source=cosim_bus.fmi:FMU",
@@ -129,7 +140,7 @@ def _fmu_with(tmp_path: Path, xml: str, binary: bytes | None = b"not a library",
 
 @pytest.mark.parametrize("change, message", [
     (('fmiVersion="2.0"', 'fmiVersion="3.0"'), "the FMU is FMI 3.0; cosim_bus.fmi loads FMI 2.0 FMUs"),
-    (('<ModelExchange modelIdentifier="paper_a"/>', '<CoSimulation modelIdentifier="paper_a"/>'),
+    (('<ModelExchange modelIdentifier="paper_a"', '<CoSimulation modelIdentifier="paper_a"'),
      "is not a Model Exchange FMU (no <ModelExchange> element)"),
     (('numberOfEventIndicators="0"', 'numberOfEventIndicators="2"'),
      'has 2 event indicators: set parameters.events = "at-steps" to handle its events at the macro-step'),

@@ -22,3 +22,13 @@ static void compute(Model *m) { m->v[1] = m->v[2] - m->mode * m->v[3] * (m->v[0]
 static int settable(fmi2ValueReference vr) { return vr != 1; }
 static void update_discrete(Model *m) { m->mode = m->v[0] > 1.0; }
 static void indicators(const Model *m, double z[]) { z[0] = m->v[0] - 1.0; }
+static double partial(fmi2ValueReference unknown, fmi2ValueReference known, const Model *m) {
+    if (unknown == known) return 1.0; /* y = x */
+    if (unknown != 1) return 0.0;     /* der(x) = u - contact k (x - 1) */
+    switch (known) {
+    case 0: return -m->mode * m->v[3];
+    case 2: return 1.0;
+    case 3: return -m->mode * (m->v[0] - 1.0);
+    default: return 0.0;
+    }
+}

@@ -3,7 +3,7 @@
 <fmiModelDescription fmiVersion="2.0" modelName="EndStop" guid="{a3c9d2e4-51f7-4b1e-8e0d-0c05130a0a02}"
                      description="x' = u - contact k (x - 1), contact switched at x = 1; y = x"
                      generationTool="cosim-bus examples/fmu" numberOfEventIndicators="1">
-  <ModelExchange modelIdentifier="end_stop"/>
+  <ModelExchange modelIdentifier="end_stop" providesDirectionalDerivative="true"/>
   <ModelVariables>
     <!-- 1 --><ScalarVariable name="x" valueReference="0" causality="local" variability="continuous" initial="exact"><Real start="0"/></ScalarVariable>
     <!-- 2 --><ScalarVariable name="der(x)" valueReference="1" causality="local" variability="continuous"><Real derivative="1"/></ScalarVariable>

@@ -3,7 +3,7 @@
 <fmiModelDescription fmiVersion="2.0" modelName="PaperA" guid="{4f1e3b1c-8d2a-4c59-9a57-0c05130a0a01}"
                      description="x1' = x2, x2' = -x1 - x2 - x3 + tan(u), x3' = x1 + x2, y = x1"
                      generationTool="cosim-bus examples/fmu" numberOfEventIndicators="0">
-  <ModelExchange modelIdentifier="paper_a"/>
+  <ModelExchange modelIdentifier="paper_a" providesDirectionalDerivative="true"/>
   <ModelVariables>
     <!-- 1 --><ScalarVariable name="x1" valueReference="0" causality="local" variability="continuous" initial="exact"><Real start="1"/></ScalarVariable>
     <!-- 2 --><ScalarVariable name="x2" valueReference="1" causality="local" variability="continuous" initial="exact"><Real start="1"/></ScalarVariable>

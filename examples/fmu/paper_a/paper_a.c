@@ -33,3 +33,18 @@ static void compute(Model *m) {
 static int settable(fmi2ValueReference vr) { return vr != 2 && vr != 4; } /* not the derivatives */
 static void update_discrete(Model *m) { (void)m; }
 static void indicators(const Model *m, double z[]) { (void)m; (void)z; }
+
+/* partial derivatives of the computed variables and the output (value references: 0 x1 = y, 1 x2 = der(x1),
+ * 2 der(x2), 3 x3, 4 der(x3), 5 u) */
+static double partial(fmi2ValueReference unknown, fmi2ValueReference known, const Model *m) {
+    if (unknown == known) return 1.0; /* y = x1, der(x1) = x2 */
+    if (unknown == 2) {
+        if (known == 5) {
+            double t = tan(m->v[5]);
+            return 1.0 + t * t;
+        }
+        return known == 0 || known == 1 || known == 3 ? -1.0 : 0.0;
+    }
+    if (unknown == 4) return known == 0 || known == 1 ? 1.0 : 0.0;
+    return 0.0;
+}
