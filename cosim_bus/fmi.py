@@ -278,7 +278,7 @@ class FMU(Subsystem):
         if not path.is_file():
             raise ValueError(f"fmu: {path} does not exist (relative paths start at {Path.cwd()})")
         self._integrate = integrators.get_integrator(integrator)
-        if not (isinstance(substeps, int) and substeps >= 1):
+        if not (isinstance(substeps, int) and not isinstance(substeps, bool) and substeps >= 1):
             raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
         self._substeps = substeps
         self._dir = Path(tempfile.mkdtemp(prefix="cosim-fmu-"))
@@ -336,7 +336,8 @@ class FMU(Subsystem):
         self._c = self._f["fmi2Instantiate"](path.stem.encode(), 0, md.guid.encode(), resources.encode(),
                                              ctypes.byref(self._callbacks), 0, 0)
         if not self._c:
-            raise ValueError(f"fmu: {path.name}: fmi2Instantiate failed (see the FMU's log lines above)")
+            raise ValueError(f"fmu: {path.name}: fmi2Instantiate failed (the FMU's log lines, if any, are in "
+                             "this service's output)")
         self._finalizer.detach()
         self._finalizer = weakref.finalize(self, _release, self._f, self._c, self._dir)
         # buffers for the calls of every step
