@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from ..config import SystemFile
-from ..errors import SubsystemUnavailable
+from ..errors import ConfigError, SubsystemUnavailable
 from ..transport.zenoh_bus import (
     BatchHost,
     BusOptions,
@@ -67,8 +67,12 @@ def serve(target: str, name: str | Sequence[str], run_id: str, bus: BusOptions, 
     names = [name] if isinstance(name, str) else list(name)
     cls = load_class(target, Path.cwd(), field="TARGET")
     batch = names[0] if len(names) > 1 else None  # several subsystems: their requests may come in one query
-    services = [SubsystemService(cls, n, state_dir=state_dir, run_id=run_id, budget=budget, batch=batch)
-                for n in names]
+    try:
+        services = [SubsystemService(cls, n, state_dir=state_dir, run_id=run_id, budget=budget, batch=batch)
+                    for n in names]
+    except OSError as exc:  # the checkpoint folder
+        raise ConfigError(f"--state-dir {state_dir}: cannot use it as the folder of checkpoints ({exc.strerror}); "
+                          "give a directory this service may write") from None
     if not bus.config_file:
         bus = replace(bus, extra=(("transport/link/tx/lease", SERVICE_LEASE_MS), *bus.extra))
     session = open_session(bus, report)
@@ -263,12 +267,8 @@ def run_embedded(system: SystemFile, out_dir: Path, *, wait: float = 30.0, timeo
                ", ".join(f"{n} (pid {p.pid})" for n, p, _ in children))
 
         def abort() -> str | None:
-            for name, proc, log_path in children:
-                if proc.poll() is not None:
-                    tail = log_path.read_text(errors="replace").strip().splitlines()[-5:]
-                    return (f"the service process of {name} exited with code {proc.returncode} before "
-                            f"the run started; its log {log_path} ends with:\n    " + "\n    ".join(tail))
-            return None
+            return next((_how_it_ended(name, children, " before the run started") for name, proc, _ in children
+                         if proc.poll() is not None), None)
 
         co, summary = coordinate(system, bus, run_id, out_dir, wait=wait, timeout=timeout, faults=faults,
                                  progress=progress, report=report, stop_services=True, session=session,
@@ -284,8 +284,9 @@ def run_embedded(system: SystemFile, out_dir: Path, *, wait: float = 30.0, timeo
         session.close()
 
 
-def _how_it_ended(name: str, children: Sequence[tuple[str, subprocess.Popen[bytes], Path]]) -> str:
-    """How the (last) service process started as ``name`` ended, with the end of its log; "" if it runs."""
+def _how_it_ended(name: str, children: Sequence[tuple[str, subprocess.Popen[bytes], Path]], when: str = "") -> str:
+    """How the (last) service process started as ``name`` ended (``when``), with the end of its log; "" if it
+    runs."""
     proc, log_path = next((p, path) for n, p, path in reversed(children) if n == name)
     code = proc.poll()
     if code is None:
@@ -301,7 +302,7 @@ def _how_it_ended(name: str, children: Sequence[tuple[str, subprocess.Popen[byte
         how = f"exited with code {code}"
     tail = log_path.read_text(errors="replace").strip().splitlines()[-5:] if log_path.exists() else []
     where = f"its log {log_path} ends with:\n    " + "\n    ".join(tail) if tail else f"its log {log_path} is empty"
-    return f"The service process of {name} (pid {proc.pid}) {how}; {where}"
+    return f"The service process of {name} (pid {proc.pid}) {how}{when}; {where}"
 
 
 def _reap(children: list[tuple[str, subprocess.Popen[bytes], Path]], grace: float = 3.0) -> None:

@@ -21,6 +21,7 @@ from cosim_bus.runtime.results import read_results
 from .conftest import COSIM, ROOT, Processes, cosim, free_port, wait_port
 
 SLOW_A = "tests/bus/slow.py:SlowA"
+CKPT_A = "tests/bus/slow.py:CheckpointedSlowA"
 B = "services/paper_b.py:SubsystemB"
 SYSTEM = "examples/paper/fig6a.toml"
 
@@ -201,3 +202,18 @@ def test_run_says_a_service_process_was_killed(tmp_path):
     assert f"The service process of B (pid {pid_b}) was killed by signal 9 (SIGKILL" in summary["message"]
     assert f"its log {out / 'logs' / 'B.log'} ends with:" in summary["message"]
     check_kept_rows(out, summary)
+
+
+def test_run_says_why_a_service_process_ended_before_the_run(tmp_path):
+    """A child that cannot start (here: its checkpoint folder is a file) is named with its exit code and the
+    end of its log, before step 0."""
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "state").write_text("not a folder")
+    proc = cosim("run", SYSTEM, "--out", str(out), "--no-plots", "--set", f"subsystem.A.source=../../{CKPT_A}")
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    assert "The service process of A (pid " in proc.stderr
+    assert f"exited with code 2 before the run started; its log {out / 'logs' / 'A.log'} ends with:" in proc.stderr
+    assert (f"--state-dir {out / 'state'}: cannot use it as the folder of checkpoints (File exists); give a "
+            "directory this service may write") in proc.stderr
+    assert not (out / "results.csv").exists()
