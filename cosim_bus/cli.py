@@ -302,6 +302,20 @@ def cmd_watch(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_fmu(args: argparse.Namespace) -> int:
+    from .fmi import inspect_fmu
+
+    path = Path(args.fmu)
+    if not path.is_file():
+        raise ConfigError(f"{path} does not exist")
+    report, problems = inspect_fmu(path, args.name)
+    if report:
+        print(report)
+    for problem in problems:
+        print(f"cosim-bus would refuse it: {problem}", file=sys.stderr)
+    return 1 if problems else 0
+
+
 def cmd_describe(args: argparse.Namespace) -> int:
     import json
 
@@ -466,6 +480,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override a value of the system file (repeatable)")
     p.add_argument("--json", action="store_true", help="print the compiled structure as JSON")
     p.set_defaults(func=cmd_describe)
+
+    p = sub.add_parser("fmu", help="print what an FMU offers as a subsystem (ports, relative orders, events) and "
+                       "a [[subsystem]] table to start from, without loading it")
+    p.add_argument("fmu", metavar="PART.fmu")
+    p.add_argument("--name", help="the subsystem's name in the table (default: the FMU's model name)")
+    p.set_defaults(func=cmd_fmu)
 
     p = sub.add_parser("plot", help="redraw the PNG plots of a run directory")
     p.add_argument("run_dir", metavar="DIR")

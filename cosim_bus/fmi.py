@@ -54,7 +54,8 @@ import numpy as np
 from . import integrators
 from .subsystem import Description, Input, Output, Subsystem
 
-__all__ = ["FMU", "fmu_class", "ModelDescription", "Variable", "read_model_description", "platform_folder"]
+__all__ = ["FMU", "fmu_class", "inspect_fmu", "ModelDescription", "Variable", "read_model_description",
+           "platform_folder"]
 
 _STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 
@@ -101,6 +102,32 @@ class ModelDescription:
                 raise ValueError(f"ModelStructure/Derivatives lists {self.variable(d).name!r}, which declares "
                                  "no derivative attribute")
             out.append(self.variable(x))
+        return out
+
+    @property
+    def inputs(self) -> list[Variable]:
+        return [v for v in self.variables if v.causality == "input" and v.kind == "Real"]
+
+    @property
+    def outputs(self) -> list[Variable]:
+        return [v for v in self.variables if v.causality == "output" and v.kind == "Real"]
+
+    def problems(self) -> list[str]:
+        """Why cosim_bus.fmi could not steer the outputs, from the model structure (empty: nothing found)."""
+        out = []
+        for y in self.outputs:
+            chain, top = self.chain(y)
+            deps = self.dependencies.get(top.index)
+            if deps is None or any(self.variable(d).causality == "input" for d in deps):
+                continue
+            if chain:
+                out.append(f"output {y.name!r}: y^({len(chain)}) = {top.name} depends on no input "
+                           "(modelDescription.xml, ModelStructure); the coordinator could not steer it")
+            else:
+                out.append(f"output {y.name!r} is not a continuous state and depends on no input "
+                           "(modelDescription.xml, ModelStructure): cosim_bus.fmi finds relative orders "
+                           "through outputs that are states (the same value reference) and derivatives that "
+                           "are states in turn")
         return out
 
     def chain(self, output: Variable) -> tuple[list[Variable], Variable]:
@@ -310,23 +337,13 @@ class FMU(Subsystem):
             have = sorted(p.name for p in binaries.iterdir()) if binaries.is_dir() else []
             raise ValueError(f"fmu: {path.name} has no binary for this platform ({folder}/{lib.name}); it has: "
                              f"{', '.join(have) or 'no binaries'}")
-        self._inputs = [v for v in md.variables if v.causality == "input" and v.kind == "Real"]
-        self._outputs = [v for v in md.variables if v.causality == "output" and v.kind == "Real"]
+        self._inputs, self._outputs = md.inputs, md.outputs
         if not self._outputs:
             raise ValueError(f"fmu: {path.name} has no Real output")
-        self._chains = {}
-        for out in self._outputs:
-            chain, top = md.chain(out)
-            deps = md.dependencies.get(top.index)
-            if deps is not None and not any(md.variable(d).causality == "input" for d in deps):
-                if chain:
-                    raise ValueError(f"fmu: output {out.name!r}: y^({len(chain)}) = {top.name} depends on no input "
-                                     "(modelDescription.xml, ModelStructure); the coordinator could not steer it")
-                raise ValueError(f"fmu: output {out.name!r} is not a continuous state and depends on no input "
-                                 "(modelDescription.xml, ModelStructure): cosim_bus.fmi finds relative orders "
-                                 "through outputs that are states (the same value reference) and derivatives "
-                                 "that are states in turn")
-            self._chains[out.name] = (chain, top)
+        self._chains = {out.name: md.chain(out) for out in self._outputs}
+        problems = md.problems()
+        if problems:
+            raise ValueError(f"fmu: {problems[0]}")
         self._n = len(md.states)
         self._lib = _Library(lib)
         self._f = self._lib.functions
@@ -510,6 +527,61 @@ def fmu_class(path: Path) -> type[FMU]:
     BoundFMU.__name__ = BoundFMU.__qualname__ = f"FMU[{path.name}]"
     BoundFMU.__module__ = __name__
     return BoundFMU
+
+
+def inspect_fmu(path: Path, name: str | None = None) -> tuple[str, list[str]]:
+    """What cosim_bus.fmi makes of the FMU at ``path``, from its files alone (nothing is loaded or run): a
+    report with a ``[[subsystem]]`` table to start from, and the reasons it would be refused (empty: none)."""
+    try:
+        with zipfile.ZipFile(path) as z:
+            names = z.namelist()
+            md = read_model_description(z.read("modelDescription.xml"))
+    except zipfile.BadZipFile:
+        return "", [f"{path} is not an FMU (not a zip archive)"]
+    except KeyError:
+        return "", [f"{path} holds no modelDescription.xml"]
+    folder, suffix = platform_folder()
+    platforms = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2
+                        and n.split("/")[1]})
+    problems = []
+    if not md.model_identifier:
+        problems.append("it is not a Model Exchange FMU (no <ModelExchange> element)")
+    elif f"binaries/{folder}/{md.model_identifier}{suffix}" not in names:
+        problems.append(f"it has no binary for this platform ({folder}/{md.model_identifier}{suffix})")
+    if not md.outputs:
+        problems.append("it has no Real output")
+    problems += md.problems()
+    kind = f"Model Exchange ({md.model_identifier})" if md.model_identifier else "no Model Exchange"
+    lines = [f"{path.name}: {md.model_name or '?'}, FMI {md.fmi_version} {kind}; binaries: "
+             f"{', '.join(platforms) or 'none'}",
+             f"  inputs: {', '.join(v.name for v in md.inputs) or '(none)'}",
+             "  outputs:"]
+    orders = {}
+    for y in md.outputs:
+        chain, top = md.chain(y)
+        orders[y.name] = len(chain)
+        steps = [f"{y.name}{_prime(k)} = {x.name}" for k, x in enumerate(chain)]
+        deps = md.dependencies.get(top.index)
+        on = "" if deps is None else " (depends on " + (", ".join(
+            md.variable(d).name for d in deps if md.variable(d).causality == "input") or "no input") + ")"
+        steps.append(f"{y.name}{_prime(len(chain))} = {top.name}{on}" if chain else f"{y.name} itself{on}")
+        lines.append(f"    {y.name}  relative order {len(chain)}: " + ", ".join(steps))
+    events = (f"{md.event_indicators} event indicator{'s' if md.event_indicators != 1 else ''} "
+              '(needs events = "at-steps")' if md.event_indicators else "no event indicators")
+    n = len(md.derivatives)
+    lines.append(f"  {n} continuous state{'s' if n != 1 else ''}, {events}; directional derivatives: "
+                 f"{'yes' if md.directional_derivatives else 'no'}")
+    params = 'parameters = { integrator = "rk4"' + (', events = "at-steps"' if md.event_indicators else "") + " }"
+    inputs = ", ".join(f'{v.name} = "..."' for v in md.inputs)
+    lines += ["as a subsystem of a system file:", "  [[subsystem]]",
+              f'  name = "{name or md.model_name or path.stem}"', f'  source = "{path.name}"', f"  {params}",
+              f"  inputs = {{ {inputs} }}" if inputs else "  # (no inputs)",
+              "  orders = { " + ", ".join(f"{k} = {v}" for k, v in orders.items()) + " }"]
+    return "\n".join(lines), problems
+
+
+def _prime(k: int) -> str:
+    return "'" * k if k < 3 else f"^({k})"
 
 
 def _provides_directional_derivatives(path: Path) -> bool:

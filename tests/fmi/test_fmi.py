@@ -239,3 +239,36 @@ def test_events_are_handled_at_the_step_boundaries(end_stop):
     fresh = FMU(fmu=str(end_stop), events="at-steps")  # as after a restart of the service
     fresh.restore_state(saved)
     assert fresh.top({"u": 2.0}) == sub.top({"u": 2.0})  # the contact follows from the restored state
+
+
+def test_cosim_fmu_tells_what_an_fmu_offers_and_gives_its_table(fmu_path, tmp_path):
+    proc = cosim("fmu", str(fmu_path), "--name", "A")
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+    assert lines[0] == "paper_a.fmu: PaperA, FMI 2.0 Model Exchange (paper_a); binaries: linux64"
+    assert "    y  relative order 2: y = x1, y' = x2, y'' = der(x2) (depends on u)" in lines
+    assert "  3 continuous states, no event indicators; directional derivatives: yes" in lines
+    table = "\n".join(line[2:] for line in lines[lines.index("as a subsystem of a system file:") + 1:])
+    assert table.startswith('[[subsystem]]\nname = "A"\nsource = "paper_a.fmu"\n') and "orders = { y = 2 }" in table
+    # the table, its inputs filled in, replaces the Python A of the paper's system and runs
+    paper = (ROOT / "examples" / "paper" / "fig6a.toml").read_text()
+    b = paper.index("[[subsystem]]\nname = \"B\"")
+    a = paper.index("[[subsystem]]\nname = \"A\"")
+    system = paper[:a] + table.replace('u = "..."', 'u = "z"') + "\n\n" + paper[b:]
+    (tmp_path / "fig6a.toml").write_text(system.replace("../../services/", f"{ROOT / 'services'}/"))
+    (tmp_path / "paper_a.fmu").write_bytes(fmu_path.read_bytes())
+    run = cosim("run", str(tmp_path / "fig6a.toml"), "--transport", "memory", "--out", str(tmp_path / "out"),
+                "--no-plots", "-q")
+    assert run.returncode == 0, run.stdout + run.stderr
+
+
+def test_cosim_fmu_says_why_an_fmu_would_be_refused(tmp_path):
+    bad = _fmu_with(tmp_path, XML.replace('dependencies="1 2 5 7"', 'dependencies="1 2 5"'))
+    proc = cosim("fmu", bad)
+    assert proc.returncode == 1
+    assert "    y  relative order 2: y = x1, y' = x2, y'' = der(x2) (depends on no input)" in proc.stdout
+    assert ("cosim-bus would refuse it: output 'y': y^(2) = der(x2) depends on no input (modelDescription.xml, "
+            "ModelStructure); the coordinator could not steer it") in proc.stderr
+    (tmp_path / "text.fmu").write_text("hello")
+    proc = cosim("fmu", str(tmp_path / "text.fmu"))
+    assert proc.returncode == 1 and "is not an FMU (not a zip archive)" in proc.stderr
