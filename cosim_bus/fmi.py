@@ -161,7 +161,9 @@ def read_model_description(text: bytes | str) -> ModelDescription:
         kind = typed.tag if typed is not None else ""
         try:
             vr = int(sv.get("valueReference", ""))
-            start = float(typed.get("start")) if typed is not None and typed.get("start") is not None else None
+            raw = typed.get("start") if typed is not None else None
+            start = (None if raw is None or kind == "String" else
+                     float(raw in ("true", "1")) if kind == "Boolean" else float(raw))
             der = int(typed.get("derivative")) if typed is not None and typed.get("derivative") else None
         except ValueError:
             raise ValueError(f"ScalarVariable {i} ({sv.get('name')!r}) has a malformed valueReference, start "
@@ -229,6 +231,8 @@ _SIGNATURES = {  # name: argument types (every one returns fmi2Status)
     "fmi2Terminate": (_P,),
     "fmi2GetReal": (_P, _VRS, _S, _REALS),
     "fmi2SetReal": (_P, _VRS, _S, _REALS),
+    "fmi2SetInteger": (_P, _VRS, _S, ctypes.POINTER(ctypes.c_int)),
+    "fmi2SetBoolean": (_P, _VRS, _S, ctypes.POINTER(ctypes.c_int)),
     "fmi2NewDiscreteStates": (_P, ctypes.POINTER(_EventInfo)),
     "fmi2EnterContinuousTimeMode": (_P,),
     "fmi2CompletedIntegratorStep": (_P, _I, ctypes.POINTER(_I), ctypes.POINTER(_I)),
@@ -289,7 +293,8 @@ class FMU(Subsystem):
     substeps
         Integrator steps per macro step.
     start
-        Start values to set before initialization, by variable name (parameters, states, inputs).
+        Start values to set before initialization, by variable name (parameters, states, inputs): numbers
+        for Real variables, integers for Integer and Enumeration ones, true or false for Boolean ones.
     events
         ``"refuse"`` (the default): an FMU with event indicators or time events is refused.
         ``"at-steps"``: events are handled at the macro-step boundaries: after each step, a sign change of
@@ -298,7 +303,7 @@ class FMU(Subsystem):
     """
 
     def __init__(self, fmu: str = "", integrator: str = "euler", substeps: int = 1,
-                 start: Mapping[str, float] | None = None, events: str = "refuse") -> None:
+                 start: Mapping[str, float | int | bool] | None = None, events: str = "refuse") -> None:
         if not fmu:
             raise ValueError('fmu: give the path of an FMI 2.0 Model Exchange FMU (parameters = { fmu = "part.fmu" })')
         path = Path(fmu)
@@ -372,9 +377,9 @@ class FMU(Subsystem):
         by_name = {v.name: v for v in md.variables}
         for name, value in (start or {}).items():
             var = by_name.get(name)
-            if var is None or var.kind != "Real":
-                raise ValueError(f"start: the FMU has no Real variable {name!r}")
-            self._set([var.vr], [float(value)], f"start value of {name!r}")
+            if var is None:
+                raise ValueError(f"start: the FMU has no variable {name!r}")
+            self._set_start(var, value)
         self._call("fmi2EnterInitializationMode", self._c)
         self._call("fmi2ExitInitializationMode", self._c)
         self._n_ev = md.event_indicators
@@ -418,11 +423,23 @@ class FMU(Subsystem):
         self._settle()
         self.events_handled += 1
 
-    def _set(self, vrs: list[int], values: list[float], what: str) -> None:
-        n = len(vrs)
-        status = self._f["fmi2SetReal"](self._c, (ctypes.c_uint * n)(*vrs), n, (ctypes.c_double * n)(*values))
+    def _set_start(self, var: Variable, value: object) -> None:
+        """Set the start value of a Real, Integer, Enumeration or Boolean variable (before initialization)."""
+        what = f"start value {value!r} of {var.name!r}"
+        if var.kind == "Real" and isinstance(value, int | float) and not isinstance(value, bool):
+            setter, array = "fmi2SetReal", (ctypes.c_double * 1)(float(value))
+        elif var.kind in ("Integer", "Enumeration") and isinstance(value, int) and not isinstance(value, bool):
+            setter, array = "fmi2SetInteger", (ctypes.c_int * 1)(value)
+        elif var.kind == "Boolean" and isinstance(value, bool):
+            setter, array = "fmi2SetBoolean", (ctypes.c_int * 1)(int(value))
+        else:
+            expected = {"Real": "a number", "Integer": "an integer", "Enumeration": "an integer",
+                        "Boolean": "true or false"}.get(var.kind)
+            raise ValueError(f"start: {var.name!r} is a {var.kind} variable" +
+                             (f"; give {expected}, not {value!r}" if expected else ", which cannot be set here"))
+        status = self._f[setter](self._c, (ctypes.c_uint * 1)(var.vr), 1, array)
         if status >= 2:
-            raise ValueError(f"the FMU refused the {what} (fmi2SetReal returned fmi2{_STATUS[status]})")
+            raise ValueError(f"the FMU refused the {what} ({setter} returned fmi2{_STATUS[status]})")
 
     def _set_inputs(self, u: Mapping[str, float]) -> None:
         vals = self._in_vals
@@ -519,7 +536,7 @@ def fmu_class(path: Path) -> type[FMU]:
 
     class BoundFMU(FMU):
         def __init__(self, integrator: str = "euler", substeps: int = 1,
-                     start: Mapping[str, float] | None = None, events: str = "refuse") -> None:
+                     start: Mapping[str, float | int | bool] | None = None, events: str = "refuse") -> None:
             super().__init__(fmu=str(path), integrator=integrator, substeps=substeps, start=start, events=events)
 
     if _provides_directional_derivatives(path):
@@ -552,9 +569,11 @@ def inspect_fmu(path: Path, name: str | None = None) -> tuple[str, list[str]]:
         problems.append("it has no Real output")
     problems += md.problems()
     kind = f"Model Exchange ({md.model_identifier})" if md.model_identifier else "no Model Exchange"
+    parameters = [_start_text(v) for v in md.variables if v.causality == "parameter"]
     lines = [f"{path.name}: {md.model_name or '?'}, FMI {md.fmi_version} {kind}; binaries: "
              f"{', '.join(platforms) or 'none'}",
              f"  inputs: {', '.join(v.name for v in md.inputs) or '(none)'}",
+             f"  parameters (set with start = {{ ... }}): {', '.join(parameters) or '(none)'}",
              "  outputs:"]
     orders = {}
     for y in md.outputs:
@@ -578,6 +597,13 @@ def inspect_fmu(path: Path, name: str | None = None) -> tuple[str, list[str]]:
               f"  inputs = {{ {inputs} }}" if inputs else "  # (no inputs)",
               "  orders = { " + ", ".join(f"{k} = {v}" for k, v in orders.items()) + " }"]
     return "\n".join(lines), problems
+
+
+def _start_text(v: Variable) -> str:
+    if v.start is None:
+        return f"{v.name} ({v.kind})"
+    value = ("true" if v.start else "false") if v.kind == "Boolean" else f"{v.start:g}"
+    return f"{v.name} = {value} ({v.kind})"
 
 
 def _prime(k: int) -> str:

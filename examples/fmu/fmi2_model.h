@@ -6,6 +6,7 @@
  *   NX              number of continuous states, NZ number of event indicators (0: none)
  *   STATES, DERIVS  static const unsigned arrays of NX value references: the states and their derivatives
  *   START           static const double array of NVR start values
+ *   NI, START_I     optionally: Integer variables (m->i[vr]) and their start values; NB, START_B Booleans
  * and, after it, the functions declared below: the equations (derivatives and other computed variables
  * from the states and inputs), their partial derivatives (for fmi2GetDirectionalDerivative), which value
  * references may be set, the discrete-state update of the event iteration, and the event indicators.
@@ -20,8 +21,17 @@
 
 #include "fmi2.h"
 
+#ifndef NI
+#define NI 0
+#endif
+#ifndef NB
+#define NB 0
+#endif
+
 typedef struct {
     double v[NVR];
+    int i[NI > 0 ? NI : 1]; /* Integer variables, by value reference */
+    int b[NB > 0 ? NB : 1]; /* Boolean variables, by value reference */
     double time;
     int mode;
 } Model;
@@ -39,6 +49,12 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     Model *m = (Model *)calloc(1, sizeof(Model));
     if (m == NULL) return NULL;
     memcpy(m->v, START, sizeof(m->v));
+#if NI > 0
+    memcpy(m->i, START_I, sizeof(m->i));
+#endif
+#if NB > 0
+    memcpy(m->b, START_B, sizeof(m->b));
+#endif
     return m;
 }
 
@@ -68,6 +84,35 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
         m->v[vr[i]] = value[i];
     }
     return fmi2OK;
+}
+
+static fmi2Status get_ints(const int *from, size_t size, const fmi2ValueReference vr[], size_t n, int out[]) {
+    for (size_t k = 0; k < n; k++) {
+        if (vr[k] >= size) return fmi2Error;
+        out[k] = from[vr[k]];
+    }
+    return fmi2OK;
+}
+
+static fmi2Status set_ints(int *to, size_t size, const fmi2ValueReference vr[], size_t n, const int in[]) {
+    for (size_t k = 0; k < n; k++) {
+        if (vr[k] >= size) return fmi2Error;
+        to[vr[k]] = in[k];
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]) {
+    return get_ints(((Model *)c)->i, NI, vr, n, v);
+}
+fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]) {
+    return set_ints(((Model *)c)->i, NI, vr, n, v);
+}
+fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[]) {
+    return get_ints(((Model *)c)->b, NB, vr, n, v);
+}
+fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean v[]) {
+    return set_ints(((Model *)c)->b, NB, vr, n, v);
 }
 
 fmi2Status fmi2EnterEventMode(fmi2Component c) { (void)c; return fmi2OK; }

@@ -163,7 +163,8 @@ def test_bad_files_and_parameters_are_refused_with_the_reason(tmp_path, fmu_path
     cases = [
         ({}, "fmu: give the path of an FMI 2.0 Model Exchange FMU"),
         ({"fmu": str(tmp_path / "none.fmu")}, "none.fmu does not exist (relative paths start at"),
-        ({"fmu": str(fmu_path), "start": {"nope": 1.0}}, "start: the FMU has no Real variable 'nope'"),
+        ({"fmu": str(fmu_path), "start": {"nope": 1.0}}, "start: the FMU has no variable 'nope'"),
+        ({"fmu": str(fmu_path), "start": {"x1": "1"}}, "start: 'x1' is a Real variable; give a number, not '1'"),
         ({"fmu": str(fmu_path), "integrator": "gear"}, "unknown integrator 'gear'"),
     ]
     (tmp_path / "text.fmu").write_text("hello")
@@ -272,3 +273,22 @@ def test_cosim_fmu_says_why_an_fmu_would_be_refused(tmp_path):
     (tmp_path / "text.fmu").write_text("hello")
     proc = cosim("fmu", str(tmp_path / "text.fmu"))
     assert proc.returncode == 1 and "is not an FMU (not a zip archive)" in proc.stderr
+
+
+def test_start_values_of_every_type(end_stop):
+    """A Boolean parameter switches the stop off; a Real one changes its stiffness; wrong types are named."""
+    free = FMU(fmu=str(end_stop), events="at-steps", start={"enabled": False})
+    for k in range(60):
+        free.step(0.05 * k, 0.05, {"u": 1.0})
+    assert free.derivatives()["y"][0] == pytest.approx(3.0)  # through the stop: x = u t
+    stiff = FMU(fmu=str(end_stop), events="at-steps", start={"k": 20.0})
+    for k in range(60):
+        stiff.step(0.05 * k, 0.05, {"u": 1.0})
+    assert stiff.derivatives()["y"][0] == pytest.approx(1.05, abs=1e-3)  # rests at 1 + u/k
+    report = cosim("fmu", str(end_stop)).stdout
+    assert "  parameters (set with start = { ... }): k = 10 (Real), enabled = true (Boolean)" in report
+    for start, message in [({"enabled": 1}, "'enabled' is a Boolean variable; give true or false, not 1"),
+                           ({"k": True}, "'k' is a Real variable; give a number, not True")]:
+        with pytest.raises(ValueError) as exc:
+            FMU(fmu=str(end_stop), events="at-steps", start=start)
+        assert message in str(exc.value)

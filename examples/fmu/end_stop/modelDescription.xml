@@ -10,6 +10,7 @@
     <!-- 3 --><ScalarVariable name="u" valueReference="2" causality="input" variability="continuous"><Real start="0"/></ScalarVariable>
     <!-- 4 --><ScalarVariable name="k" valueReference="3" causality="parameter" variability="fixed" initial="exact"><Real start="10"/></ScalarVariable>
     <!-- 5 --><ScalarVariable name="y" valueReference="0" causality="output" variability="continuous" initial="calculated"><Real/></ScalarVariable>
+    <!-- 6 --><ScalarVariable name="enabled" valueReference="0" causality="parameter" variability="fixed" initial="exact"><Boolean start="true"/></ScalarVariable>
   </ModelVariables>
   <ModelStructure>
     <Outputs>
