@@ -23,10 +23,7 @@ ROOT = Path(__file__).resolve().parents[2]
 SOURCES = ROOT / "examples" / "fmu" / "paper_a"
 XML = (SOURCES / "modelDescription.xml").read_text()
 build = load_script(ROOT / "examples" / "fmu" / "build.py", "fmu_build")
-sys.path.insert(0, str(ROOT / "services"))
-from paper_a import SubsystemA  # noqa: E402
-
-sys.path.remove(str(ROOT / "services"))
+SubsystemA = load_script(ROOT / "services" / "paper_a.py", "paper_a_reference").SubsystemA
 
 
 @pytest.fixture(scope="module")
