@@ -312,7 +312,7 @@ def cmd_fmu(args: argparse.Namespace) -> int:
     if report:
         print(report)
     for problem in problems:
-        print(f"cosim-bus would refuse it: {problem}", file=sys.stderr)
+        print(f"cosim-bus would refuse {path.name}: {problem}", file=sys.stderr)
     return 1 if problems else 0
 
 

@@ -548,15 +548,18 @@ def fmu_class(path: Path) -> type[FMU]:
 
 def inspect_fmu(path: Path, name: str | None = None) -> tuple[str, list[str]]:
     """What cosim_bus.fmi makes of the FMU at ``path``, from its files alone (nothing is loaded or run): a
-    report with a ``[[subsystem]]`` table to start from, and the reasons it would be refused (empty: none)."""
+    report with a ``[[subsystem]]`` table to start from, and the reasons it would be refused (empty: none;
+    each to be read after the file's name)."""
     try:
         with zipfile.ZipFile(path) as z:
             names = z.namelist()
             md = read_model_description(z.read("modelDescription.xml"))
     except zipfile.BadZipFile:
-        return "", [f"{path} is not an FMU (not a zip archive)"]
+        return "", ["it is not an FMU (not a zip archive)"]
     except KeyError:
-        return "", [f"{path} holds no modelDescription.xml"]
+        return "", ["it holds no modelDescription.xml"]
+    except ValueError as exc:
+        return "", [str(exc)]
     folder, suffix = platform_folder()
     platforms = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2
                         and n.split("/")[1]})

@@ -75,10 +75,17 @@ def _existing_file(location: str, base_dir: Path | None, field: str, target: str
 
 
 def _fmu_class(target: str, base_dir: Path | None, field: str) -> type[Subsystem]:
-    """A :class:`cosim_bus.fmi.FMU` subclass bound to the FMU file ``target`` (its parameters: the rest)."""
-    from ..fmi import fmu_class
+    """A :class:`cosim_bus.fmi.FMU` subclass bound to the FMU file ``target`` (its parameters: the rest).
 
-    return fmu_class(_existing_file(target, base_dir, field, target))
+    What its files alone show cannot work (see ``cosim fmu``) is refused here, before any process starts.
+    """
+    from ..fmi import fmu_class, inspect_fmu
+
+    path = _existing_file(target, base_dir, field, target)
+    problems = inspect_fmu(path)[1]
+    if problems:
+        raise ConfigError([f"{field}: {path.name}: {p}" for p in problems])
+    return fmu_class(path)
 
 
 def parameter_names(cls: type[Subsystem]) -> list[str]:

@@ -180,12 +180,20 @@ def test_bad_files_and_parameters_are_refused_with_the_reason(tmp_path, fmu_path
 
 @pytest.mark.parametrize("transport", ["memory", "zenoh"])
 def test_a_wrong_fmu_stops_the_run_before_step_0(tmp_path, transport):
+    """Named as the source, an FMU that cannot work is refused with the system file, before any process
+    starts; named as a parameter, by the service's answer to the describe request."""
     (tmp_path / "text.fmu").write_text("hello")
     proc = cosim("run", "examples/fmu/fig6a.toml", "--out", str(tmp_path / "out"), "--transport", transport,
                  "--set", f"subsystem.A.source={json.dumps(str(tmp_path / 'text.fmu'))}")
     assert proc.returncode == 2, proc.stdout + proc.stderr
-    assert f"subsystem.A.parameters: FMU[text.fmu]: fmu: {tmp_path / 'text.fmu'} is not an FMU (not a zip " \
-        "archive)" in proc.stderr
+    assert "subsystem.A.source: text.fmu: it is not an FMU (not a zip archive)" in proc.stderr
+    assert "started A" not in proc.stdout
+    proc = cosim("run", "examples/fmu/fig6a.toml", "--out", str(tmp_path / "out"), "--transport", transport,
+                 "--set", "subsystem.A.source=cosim_bus.fmi:FMU",
+                 "--set", f"subsystem.A.parameters.fmu={json.dumps(str(tmp_path / 'text.fmu'))}")
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert f"subsystem.A.parameters: FMU: fmu: {tmp_path / 'text.fmu'} is not an FMU (not a zip archive)" in \
+        proc.stderr
     assert not (tmp_path / "out" / "results.csv").exists()
 
 
@@ -265,11 +273,12 @@ def test_cosim_fmu_says_why_an_fmu_would_be_refused(tmp_path):
     proc = cosim("fmu", bad)
     assert proc.returncode == 1
     assert "    y  relative order 2: y = x1, y' = x2, y'' = der(x2) (depends on no input)" in proc.stdout
-    assert ("cosim-bus would refuse it: output 'y': y^(2) = der(x2) depends on no input (modelDescription.xml, "
-            "ModelStructure); the coordinator could not steer it") in proc.stderr
+    assert ("cosim-bus would refuse bad.fmu: output 'y': y^(2) = der(x2) depends on no input "
+            "(modelDescription.xml, ModelStructure); the coordinator could not steer it") in proc.stderr
     (tmp_path / "text.fmu").write_text("hello")
     proc = cosim("fmu", str(tmp_path / "text.fmu"))
-    assert proc.returncode == 1 and "is not an FMU (not a zip archive)" in proc.stderr
+    assert proc.returncode == 1 and "cosim-bus would refuse text.fmu: it is not an FMU (not a zip archive)" in \
+        proc.stderr
 
 
 def test_start_values_of_every_type(end_stop):
