@@ -27,8 +27,9 @@ How the contract is met from what an FMU exposes:
   inputs held, calling ``fmi2GetDerivatives``; ``save_state`` / ``restore_state`` keep time and states,
   so a run can resume after the service restarts.
 
-Events: an FMU with event indicators or time events is refused unless ``events = "at-steps"``, which
-handles them at the macro-step boundaries (an event inside a step takes effect at its end).
+Events: an FMU with event indicators or time events is refused unless ``events = "located"`` (each event
+is found inside the step, by bisection on the indicators, and handled where it happens) or ``"at-steps"``
+(handled at the macro-step boundaries: an event inside a step takes effect at its end).
 
 Limits, refused with a message when met: FMI 2.0 Model Exchange only (not Co-Simulation, not FMI 3.0);
 binaries for this platform (``binaries/linux64/*.so``, ``darwin64/*.dylib`` or ``win64/*.dll``). Each
@@ -38,6 +39,7 @@ instance extracts the FMU into a directory of its own, so two instances never sh
 from __future__ import annotations
 
 import ctypes
+import math
 import platform
 import shutil
 import sys
@@ -300,6 +302,8 @@ class FMU(Subsystem):
         ``"at-steps"``: events are handled at the macro-step boundaries: after each step, a sign change of
         an event indicator, a time event passed or the FMU's own request starts an event iteration there
         (an event inside a step takes effect at its end, as with any fixed-step integrator).
+        ``"located"``: an event inside a step is found (a time event, or an indicator's sign change by
+        bisection) and handled where it happens, and the step goes on from there with the inputs held.
     """
 
     def __init__(self, fmu: str = "", integrator: str = "euler", substeps: int = 1,
@@ -327,14 +331,12 @@ class FMU(Subsystem):
         if not md.model_identifier:
             raise ValueError(f"fmu: {path.name} is not a Model Exchange FMU (no <ModelExchange> element); "
                              "cosim_bus.fmi needs Model Exchange to evaluate derivatives at trial inputs")
-        if events not in ("refuse", "at-steps"):
-            raise ValueError(f'events must be "refuse" or "at-steps", got {events!r}')
+        if events not in ("refuse", "at-steps", "located"):
+            raise ValueError(f'events must be "refuse", "at-steps" or "located", got {events!r}')
         self._events = events
         if md.event_indicators and events == "refuse":
             raise ValueError(f"fmu: {path.name} has {md.event_indicators} event indicator"
-                             f"{'s' if md.event_indicators > 1 else ''}: set "
-                             'parameters.events = "at-steps" to handle its events at the macro-step boundaries '
-                             "(an event inside a step then takes effect at its end)")
+                             f"{'s' if md.event_indicators > 1 else ''}: {_EVENTS_HINT}")
         folder, suffix = platform_folder()
         lib = self._dir / "binaries" / folder / f"{md.model_identifier}{suffix}"
         if not lib.is_file():
@@ -388,8 +390,7 @@ class FMU(Subsystem):
         self.events_handled = 0
         self._settle()  # the event iteration that ends initialization
         if self._next_event is not None and events == "refuse":
-            raise ValueError(f"fmu: {path.name} schedules a time event at t = {self._next_event:g}: set "
-                             'parameters.events = "at-steps" to handle its events at the macro-step boundaries')
+            raise ValueError(f"fmu: {path.name} schedules a time event at t = {self._next_event:g}: {_EVENTS_HINT}")
         self._call("fmi2GetContinuousStates", self._c, self._x, self._n)
 
     # -- FMI calls -------------------------------------------------------------------------------------
@@ -461,29 +462,76 @@ class FMU(Subsystem):
 
     def step(self, t: float, dt: float, u: Mapping[str, float]) -> None:
         self._set_inputs(u)
-        x = np.array(self._x[:], dtype=float)
-        x = integrators.substeps(self._integrate, self._rhs, t, x, dt, self._substeps)
-        self._t = t + dt
-        self._call("fmi2SetTime", self._c, self._t)
-        self._x = (ctypes.c_double * self._n)(*x.tolist())
-        self._call("fmi2SetContinuousStates", self._c, self._x, self._n)
-        event, terminate = ctypes.c_int(0), ctypes.c_int(0)
-        self._call("fmi2CompletedIntegratorStep", self._c, 1, ctypes.byref(event), ctypes.byref(terminate))
-        if terminate.value:
-            raise RuntimeError(f"the FMU asked to terminate the simulation at t = {self._t:g}")
+        t0, x0, span = t, np.array(self._x[:], dtype=float), dt  # what is left of the step
+        for _ in range(_MAX_EVENTS_PER_STEP):
+            x1 = self._advance(t0, x0, span, dt)
+            if self._events != "located":
+                break
+            h = self._first_event(t0, x0, span, dt, x1)
+            if h is None:
+                break
+            self._commit(t0 + h, self._advance(t0, x0, h, dt))  # up to just past the event, and handle it there
+            self._event()
+            t0, x0, span = self._t, np.array(self._x[:], dtype=float), span - h
+        else:
+            raise RuntimeError(f"more than {_MAX_EVENTS_PER_STEP} events in the step from t = {t:g}: the FMU's "
+                               "modes chatter; try events = \"at-steps\" or a smaller dt")
+        event = self._commit(t + dt, x1)
         if self._events == "refuse":
-            if event.value:
-                raise RuntimeError(f"the FMU asked for event handling at t = {self._t:g}: set "
-                                   'parameters.events = "at-steps" to handle its events at the step boundaries')
+            if event:
+                raise RuntimeError(f"the FMU asked for event handling at t = {self._t:g}: {_EVENTS_HINT}")
             return
         crossed = False
         if self._n_ev:
             before = self._z[:]
             self._call("fmi2GetEventIndicators", self._c, self._z, self._n_ev)
-            crossed = any((a > 0) != (b > 0) for a, b in zip(before, self._z[:]))
+            crossed = _crossed(before, self._z[:])
         passed = self._next_event is not None and self._t >= self._next_event
-        if event.value or crossed or passed:
+        if event or crossed or passed:
             self._event()
+
+    def _advance(self, t0: float, x0: np.ndarray, h: float, dt: float) -> np.ndarray:
+        """The states at t0 + h from x0 at t0 (the integrator's steps as for a whole macro step, in proportion)."""
+        n = max(1, math.ceil(self._substeps * h / dt - 1e-9))
+        return integrators.substeps(self._integrate, self._rhs, t0, x0, h, n)
+
+    def _commit(self, t: float, x: np.ndarray) -> bool:
+        """Make (t, x) the FMU's state and end the integrator step; whether the FMU asks for an event."""
+        self._t = t
+        self._call("fmi2SetTime", self._c, t)
+        self._x = (ctypes.c_double * self._n)(*x.tolist())
+        self._call("fmi2SetContinuousStates", self._c, self._x, self._n)
+        event, terminate = ctypes.c_int(0), ctypes.c_int(0)
+        self._call("fmi2CompletedIntegratorStep", self._c, 1, ctypes.byref(event), ctypes.byref(terminate))
+        if terminate.value:
+            raise RuntimeError(f"the FMU asked to terminate the simulation at t = {t:g}")
+        return bool(event.value)
+
+    def _indicators_at(self, t: float, x: np.ndarray) -> list[float]:
+        self._call("fmi2SetTime", self._c, t)
+        self._call("fmi2SetContinuousStates", self._c, (ctypes.c_double * self._n)(*x.tolist()), self._n)
+        z = (ctypes.c_double * self._n_ev)()
+        self._call("fmi2GetEventIndicators", self._c, z, self._n_ev)
+        return z[:]
+
+    def _first_event(self, t0: float, x0: np.ndarray, span: float, dt: float, x1: np.ndarray) -> float | None:
+        """How long after t0 the first event before t0 + span comes (a time event, or an indicator's sign
+        change, located by bisection to 1e-12 of dt); None if none does."""
+        z0 = self._z[:]
+        hi, timed = span, False
+        if self._next_event is not None and t0 < self._next_event < t0 + span:
+            hi, timed = self._next_event - t0, True
+        x_hi = self._advance(t0, x0, hi, dt) if timed else x1
+        if not (self._n_ev and _crossed(z0, self._indicators_at(t0 + hi, x_hi))):
+            return hi if timed else None
+        lo = 0.0
+        while hi - lo > 1e-12 * dt:
+            mid = 0.5 * (lo + hi)
+            if _crossed(z0, self._indicators_at(t0 + mid, self._advance(t0, x0, mid, dt))):
+                hi = mid
+            else:
+                lo = mid
+        return hi
 
     def derivatives(self) -> dict[str, list[float]]:
         if len(self._d_vals):
@@ -525,7 +573,7 @@ class FMU(Subsystem):
         self._x = (ctypes.c_double * self._n)(*saved[1:].tolist())
         self._call("fmi2SetTime", self._c, self._t)
         self._call("fmi2SetContinuousStates", self._c, self._x, self._n)
-        if self._events == "at-steps":  # modes follow from the restored states (discrete states are not saved)
+        if self._events != "refuse":  # modes follow from the restored states (discrete states are not saved)
             self._event()
 
 
@@ -589,11 +637,11 @@ def inspect_fmu(path: Path, name: str | None = None) -> tuple[str, list[str]]:
         steps.append(f"{y.name}{_prime(len(chain))} = {top.name}{on}" if chain else f"{y.name} itself{on}")
         lines.append(f"    {y.name}  relative order {len(chain)}: " + ", ".join(steps))
     events = (f"{md.event_indicators} event indicator{'s' if md.event_indicators != 1 else ''} "
-              '(needs events = "at-steps")' if md.event_indicators else "no event indicators")
+              '(needs events = "located" or "at-steps")' if md.event_indicators else "no event indicators")
     n = len(md.derivatives)
     lines.append(f"  {n} continuous state{'s' if n != 1 else ''}, {events}; directional derivatives: "
                  f"{'yes' if md.directional_derivatives else 'no'}")
-    params = 'parameters = { integrator = "rk4"' + (', events = "at-steps"' if md.event_indicators else "") + " }"
+    params = 'parameters = { integrator = "rk4"' + (', events = "located"' if md.event_indicators else "") + " }"
     inputs = ", ".join(f'{v.name} = "..."' for v in md.inputs)
     lines += ["as a subsystem of a system file:", "  [[subsystem]]",
               f'  name = "{name or md.model_name or path.stem}"', f'  source = "{path.name}"', f"  {params}",
@@ -621,6 +669,16 @@ def _provides_directional_derivatives(path: Path) -> bool:
             return read_model_description(z.read("modelDescription.xml")).directional_derivatives
     except (zipfile.BadZipFile, KeyError, ValueError, OSError):
         return False
+
+
+_MAX_EVENTS_PER_STEP = 100
+_EVENTS_HINT = ('set parameters.events = "located" (each event found inside the step and handled where it '
+                'happens) or "at-steps" (events handled at the macro-step boundaries)')
+
+
+def _crossed(before: list[float], after: list[float]) -> bool:
+    """Whether an event indicator changed sign."""
+    return any((a > 0) != (b > 0) for a, b in zip(before, after))
 
 
 def _release(functions: Mapping[str, object], component: int, directory: Path) -> None:

@@ -140,7 +140,7 @@ def _fmu_with(tmp_path: Path, xml: str, binary: bytes | None = b"not a library",
     (('<ModelExchange modelIdentifier="paper_a"', '<CoSimulation modelIdentifier="paper_a"'),
      "is not a Model Exchange FMU (no <ModelExchange> element)"),
     (('numberOfEventIndicators="0"', 'numberOfEventIndicators="2"'),
-     'has 2 event indicators: set parameters.events = "at-steps" to handle its events at the macro-step'),
+     'has 2 event indicators: set parameters.events = "located" (each event found inside the step'),
     (('dependencies="1 2 5 7"', 'dependencies="1 2 5"'),
      "output 'y': y^(2) = der(x2) depends on no input (modelDescription.xml, ModelStructure)"),
     (('<fmiModelDescription', '<fmiModelDescription x="'), "modelDescription.xml is not valid XML"),
@@ -226,8 +226,8 @@ def end_stop(tmp_path_factory) -> Path:
 def test_an_fmu_with_events_needs_them_asked_for(end_stop):
     with pytest.raises(ValueError) as exc:
         FMU(fmu=str(end_stop))
-    assert 'has 1 event indicator: set parameters.events = "at-steps"' in str(exc.value)
-    with pytest.raises(ValueError, match='events must be "refuse" or "at-steps", got \'always\''):
+    assert 'has 1 event indicator: set parameters.events = "located"' in str(exc.value)
+    with pytest.raises(ValueError, match='events must be "refuse", "at-steps" or "located", got \'always\''):
         FMU(fmu=str(end_stop), events="always")
 
 
@@ -242,9 +242,10 @@ def test_events_are_handled_at_the_step_boundaries(end_stop):
     assert sub.events_handled >= 1 and got[-1] == pytest.approx(1.1, abs=1e-3)  # resting on the stop
     assert sub.top({"u": 2.0}) == {"y": 2.0 - 10.0 * (got[-1] - 1.0)}  # in contact: the stop pushes back
     saved = sub.save_state()
-    fresh = FMU(fmu=str(end_stop), events="at-steps")  # as after a restart of the service
-    fresh.restore_state(saved)
-    assert fresh.top({"u": 2.0}) == sub.top({"u": 2.0})  # the contact follows from the restored state
+    for events in ("at-steps", "located"):
+        fresh = FMU(fmu=str(end_stop), events=events)  # as after a restart of the service
+        fresh.restore_state(saved)
+        assert fresh.top({"u": 2.0}) == sub.top({"u": 2.0})  # the contact follows from the restored state
 
 
 def test_cosim_fmu_tells_what_an_fmu_offers_and_gives_its_table(fmu_path, tmp_path):
@@ -298,3 +299,24 @@ def test_start_values_of_every_type(end_stop):
         with pytest.raises(ValueError) as exc:
             FMU(fmu=str(end_stop), events="at-steps", start=start)
         assert message in str(exc.value)
+
+
+def test_located_events_take_effect_where_they_happen(end_stop):
+    """u = 0.7 reaches the stop at t = 1/0.7 = 1.43 s, inside a step of 0.1 s. Located, the contact starts
+    there; at the step boundary, at 1.5 s. Against the exact solution (RK4 with 10 substeps per step):
+    x = 0.7 t before, x = 1 + (u/k)(1 - exp(-k (t - t_c))) after."""
+    u, k, dt, t_c = 0.7, 10.0, 0.1, 1.0 / 0.7
+
+    def exact(t: float) -> float:
+        return u * t if t <= t_c else 1.0 + u / k * (1.0 - math.exp(-k * (t - t_c)))
+
+    errors = {}
+    for events in ("at-steps", "located"):
+        sub = FMU(fmu=str(end_stop), events=events, integrator="rk4", substeps=10)
+        worst = 0.0
+        for n in range(30):
+            sub.step(n * dt, dt, {"u": u})
+            worst = max(worst, abs(sub.derivatives()["y"][0] - exact((n + 1) * dt)))
+        errors[events] = worst
+        assert sub.events_handled == 1
+    assert errors["located"] < 1e-6 < 1e-3 < errors["at-steps"], errors
