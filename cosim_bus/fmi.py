@@ -54,9 +54,9 @@ from pathlib import Path
 import numpy as np
 
 from . import integrators
-from .subsystem import Description, Input, Output, Subsystem
+from .subsystem import Description, Input, Output, Subsystem, derivative_name
 
-__all__ = ["FMU", "fmu_class", "inspect_fmu", "ModelDescription", "Variable", "read_model_description",
+__all__ = ["FMU", "fmu_class", "check_fmu", "inspect_fmu", "ModelDescription", "Variable", "read_model_description",
            "platform_folder"]
 
 _STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
@@ -373,6 +373,7 @@ class FMU(Subsystem):
         self._top_vrs = (ctypes.c_uint * len(self._outputs))(*[self._chains[o.name][1].vr for o in self._outputs])
         self._top_vals = (ctypes.c_double * len(self._outputs))()
         self._x = (ctypes.c_double * self._n)()
+        self._trial_x = (ctypes.c_double * self._n)()  # states at the integrator's stages and the bisection
         self._dx = (ctypes.c_double * self._n)()
         self._t = 0.0
         self._call("fmi2SetupExperiment", self._c, 0, 0.0, 0.0, 0, 0.0)
@@ -449,9 +450,14 @@ class FMU(Subsystem):
         if self._inputs:
             self._call("fmi2SetReal", self._c, self._in_vrs, len(self._inputs), vals)
 
-    def _rhs(self, t: float, x: np.ndarray) -> np.ndarray:
+    def _set_trial(self, t: float, x: np.ndarray) -> None:
+        """Time and states for an evaluation that is not (yet) the FMU's state."""
         self._call("fmi2SetTime", self._c, t)
-        self._call("fmi2SetContinuousStates", self._c, (ctypes.c_double * self._n)(*x.tolist()), self._n)
+        self._trial_x[:] = x.tolist()
+        self._call("fmi2SetContinuousStates", self._c, self._trial_x, self._n)
+
+    def _rhs(self, t: float, x: np.ndarray) -> np.ndarray:
+        self._set_trial(t, x)
         self._call("fmi2GetDerivatives", self._c, self._dx, self._n)
         return np.array(self._dx[:], dtype=float)
 
@@ -508,8 +514,7 @@ class FMU(Subsystem):
         return bool(event.value)
 
     def _indicators_at(self, t: float, x: np.ndarray) -> list[float]:
-        self._call("fmi2SetTime", self._c, t)
-        self._call("fmi2SetContinuousStates", self._c, (ctypes.c_double * self._n)(*x.tolist()), self._n)
+        self._set_trial(t, x)
         z = (ctypes.c_double * self._n_ev)()
         self._call("fmi2GetEventIndicators", self._c, z, self._n_ev)
         return z[:]
@@ -577,40 +582,38 @@ class FMU(Subsystem):
             self._event()
 
 
-def fmu_class(path: Path) -> type[FMU]:
-    """The subsystem class of one FMU file (what ``source = "part.fmu"`` names): :class:`FMU` with ``fmu``
-    fixed to ``path``; the system file passes the other parameters. When the FMU provides directional
-    derivatives, the class offers d y^(q) / d u from them (``top_jacobian``)."""
+def fmu_class(path: Path, md: ModelDescription) -> type[FMU]:
+    """The subsystem class of one FMU file (what ``source = "part.fmu"`` names), of model description ``md``
+    (from :func:`check_fmu`): :class:`FMU` with ``fmu`` fixed to ``path``; the system file passes the other
+    parameters. When the FMU provides directional derivatives, the class offers d y^(q) / d u from them
+    (``top_jacobian``)."""
 
     class BoundFMU(FMU):
         def __init__(self, integrator: str = "euler", substeps: int = 1,
                      start: Mapping[str, float | int | bool] | None = None, events: str = "refuse") -> None:
             super().__init__(fmu=str(path), integrator=integrator, substeps=substeps, start=start, events=events)
 
-    if _provides_directional_derivatives(path):
+    if md.directional_derivatives:
         BoundFMU.top_jacobian = FMU._directional_jacobian  # type: ignore[method-assign]
     BoundFMU.__name__ = BoundFMU.__qualname__ = f"FMU[{path.name}]"
     BoundFMU.__module__ = __name__
     return BoundFMU
 
 
-def inspect_fmu(path: Path, name: str | None = None) -> tuple[str, list[str]]:
-    """What cosim_bus.fmi makes of the FMU at ``path``, from its files alone (nothing is loaded or run): a
-    report with a ``[[subsystem]]`` table to start from, and the reasons it would be refused (empty: none;
-    each to be read after the file's name)."""
+def check_fmu(path: Path) -> tuple[ModelDescription | None, list[str], list[str]]:
+    """The model description of the FMU at ``path``, the names of its files, and what its files alone show
+    cannot work (each to be read after the file's name; empty: nothing). Nothing is loaded or run."""
     try:
         with zipfile.ZipFile(path) as z:
             names = z.namelist()
             md = read_model_description(z.read("modelDescription.xml"))
     except zipfile.BadZipFile:
-        return "", ["it is not an FMU (not a zip archive)"]
+        return None, [], ["it is not an FMU (not a zip archive)"]
     except KeyError:
-        return "", ["it holds no modelDescription.xml"]
+        return None, [], ["it holds no modelDescription.xml"]
     except ValueError as exc:
-        return "", [str(exc)]
+        return None, [], [str(exc)]
     folder, suffix = platform_folder()
-    platforms = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2
-                        and n.split("/")[1]})
     problems = []
     if not md.model_identifier:
         problems.append("it is not a Model Exchange FMU (no <ModelExchange> element)")
@@ -618,7 +621,18 @@ def inspect_fmu(path: Path, name: str | None = None) -> tuple[str, list[str]]:
         problems.append(f"it has no binary for this platform ({folder}/{md.model_identifier}{suffix})")
     if not md.outputs:
         problems.append("it has no Real output")
-    problems += md.problems()
+    return md, names, problems + md.problems()
+
+
+def inspect_fmu(path: Path, name: str | None = None) -> tuple[str, list[str]]:
+    """What cosim_bus.fmi makes of the FMU at ``path``, from its files alone (nothing is loaded or run): a
+    report with a ``[[subsystem]]`` table to start from, and the reasons it would be refused (as
+    :func:`check_fmu`)."""
+    md, names, problems = check_fmu(path)
+    if md is None:
+        return "", problems
+    platforms = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2
+                        and n.split("/")[1]})
     kind = f"Model Exchange ({md.model_identifier})" if md.model_identifier else "no Model Exchange"
     parameters = [_start_text(v) for v in md.variables if v.causality == "parameter"]
     lines = [f"{path.name}: {md.model_name or '?'}, FMI {md.fmi_version} {kind}; binaries: "
@@ -630,11 +644,11 @@ def inspect_fmu(path: Path, name: str | None = None) -> tuple[str, list[str]]:
     for y in md.outputs:
         chain, top = md.chain(y)
         orders[y.name] = len(chain)
-        steps = [f"{y.name}{_prime(k)} = {x.name}" for k, x in enumerate(chain)]
+        steps = [f"{derivative_name(y.name, k)} = {x.name}" for k, x in enumerate(chain)]
         deps = md.dependencies.get(top.index)
         on = "" if deps is None else " (depends on " + (", ".join(
             md.variable(d).name for d in deps if md.variable(d).causality == "input") or "no input") + ")"
-        steps.append(f"{y.name}{_prime(len(chain))} = {top.name}{on}" if chain else f"{y.name} itself{on}")
+        steps.append(f"{derivative_name(y.name, len(chain))} = {top.name}{on}" if chain else f"{y.name} itself{on}")
         lines.append(f"    {y.name}  relative order {len(chain)}: " + ", ".join(steps))
     events = (f"{md.event_indicators} event indicator{'s' if md.event_indicators != 1 else ''} "
               '(needs events = "located" or "at-steps")' if md.event_indicators else "no event indicators")
@@ -655,20 +669,6 @@ def _start_text(v: Variable) -> str:
         return f"{v.name} ({v.kind})"
     value = ("true" if v.start else "false") if v.kind == "Boolean" else f"{v.start:g}"
     return f"{v.name} = {value} ({v.kind})"
-
-
-def _prime(k: int) -> str:
-    return "'" * k if k < 3 else f"^({k})"
-
-
-def _provides_directional_derivatives(path: Path) -> bool:
-    """Whether the FMU at ``path`` says it provides directional derivatives (False if it cannot be read:
-    the instance then says what is wrong)."""
-    try:
-        with zipfile.ZipFile(path) as z:
-            return read_model_description(z.read("modelDescription.xml")).directional_derivatives
-    except (zipfile.BadZipFile, KeyError, ValueError, OSError):
-        return False
 
 
 _MAX_EVENTS_PER_STEP = 100

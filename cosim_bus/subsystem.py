@@ -36,7 +36,12 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
-__all__ = ["Input", "Output", "Description", "Subsystem"]
+__all__ = ["Input", "Output", "Description", "Subsystem", "derivative_name"]
+
+
+def derivative_name(name: str, k: int) -> str:
+    """y, y', y'', y^(3), ... for output ``name``."""
+    return name + ("'" * k if k < 3 else f"^({k})")
 
 
 @dataclass(frozen=True)

@@ -50,6 +50,7 @@ from ..protocol import (
     encode,
     pack,
 )
+from ..subsystem import derivative_name
 from ..transport.base import Phase, Transport
 from .plan import Plan, SubsystemPlan, compile_plan
 from .results import ResultsWriter, RunSummary, write_summary
@@ -435,11 +436,6 @@ class Coordinator:
         return summary
 
 
-def _derivative(name: str, k: int) -> str:
-    """y, y', y'', y^(3), ... for output ``name``."""
-    return name + ("'" * k if k < 3 else f"^({k})")
-
-
 # |d y^(q) / d theta| at or below this times max(1, |y^(q)|) is round-off of a window series.
 _GRAD_NOISE = 256 * np.finfo(float).eps
 
@@ -570,7 +566,7 @@ class _Loop:
             for name, q in zip(sp.outputs, sp.orders):
                 for k in range(q):
                     if not np.isfinite(values[off + k]):
-                        bad.append(f"{_derivative(name, k)} = {values[off + k]}")
+                        bad.append(f"{derivative_name(name, k)} = {values[off + k]}")
                 off += q
         elif values.ndim == 2 and values.shape[1] == len(sp.outputs):  # rows of y^(q)
             for j, (name, q) in enumerate(zip(sp.outputs, sp.orders)):

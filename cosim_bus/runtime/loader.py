@@ -79,13 +79,13 @@ def _fmu_class(target: str, base_dir: Path | None, field: str) -> type[Subsystem
 
     What its files alone show cannot work (see ``cosim fmu``) is refused here, before any process starts.
     """
-    from ..fmi import fmu_class, inspect_fmu
+    from ..fmi import check_fmu, fmu_class
 
     path = _existing_file(target, base_dir, field, target)
-    problems = inspect_fmu(path)[1]
-    if problems:
+    md, _, problems = check_fmu(path)
+    if md is None or problems:
         raise ConfigError([f"{field}: {path.name}: {p}" for p in problems])
-    return fmu_class(path)
+    return fmu_class(path, md)
 
 
 def parameter_names(cls: type[Subsystem]) -> list[str]:

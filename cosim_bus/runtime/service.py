@@ -11,7 +11,7 @@ import contextlib
 import logging
 import math
 import os
-from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
+from collections.abc import Callable, Collection, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -192,7 +192,7 @@ class SubsystemService:
         if problems:
             raise _Refused("bad_parameters", "; ".join(problems))
         try:
-            with _working_directory(self.workdir):
+            with contextlib.chdir(self.workdir) if self.workdir is not None else contextlib.nullcontext():
                 sub = self.factory(**req.parameters)
         except (TypeError, ValueError) as exc:
             raise _Refused("bad_parameters", f"{self.factory.__name__}: {exc}") from exc
@@ -425,20 +425,6 @@ def handle_batch(payload: bytes, answer: Callable[[str, bytes, str], bytes], nam
         return encode(ErrorReply(run_id=run_id, code=exc.code, message=str(exc)))
     replies = {name: answer(name, data, msg.phase) for name, data in msg.requests.items()}
     return pack(BatchReply, run_id=msg.run_id, replies=replies)
-
-
-@contextlib.contextmanager
-def _working_directory(path: Path | None) -> Iterator[None]:
-    """Run the block in directory ``path`` (None: where we are)."""
-    if path is None:
-        yield
-        return
-    here = Path.cwd()
-    os.chdir(path)
-    try:
-        yield
-    finally:
-        os.chdir(here)
 
 
 def _lookup(values: Mapping[str, Any], key: str, where: str) -> Any:

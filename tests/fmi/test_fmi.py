@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim_bus.fmi import FMU, fmu_class, read_model_description
+from cosim_bus.fmi import FMU, read_model_description
+from cosim_bus.runtime.loader import load_class
 from cosim_bus.runtime.results import read_results
 
 from ..conftest import load_script
@@ -78,7 +79,7 @@ def test_the_fmu_meets_the_subsystem_contract(fmu_path):
 
 
 def test_directional_derivatives_give_the_jacobian_of_an_fmu_named_as_source(fmu_path):
-    bound = fmu_class(fmu_path)
+    bound = load_class(str(fmu_path))  # as `source = "paper_a.fmu"` names it
     assert bound.offers_jacobian() and not FMU.offers_jacobian()
     sub, ref = bound(start={"x1": 0.5, "x2": -0.25, "x3": 2.0}), SubsystemA(x0=(0.5, -0.25, 2.0))
     for u in (-1.2, 0.0, 0.3, 1.5):
@@ -87,6 +88,8 @@ def test_directional_derivatives_give_the_jacobian_of_an_fmu_named_as_source(fmu
 
 def test_two_instances_do_not_share_state(fmu_path):
     a, b = FMU(fmu=str(fmu_path)), FMU(fmu=str(fmu_path))
+    # each loads its own copy of the library, so that an FMU's globals are not shared either
+    assert a._lib.dll._handle != b._lib.dll._handle
     a.step(0.0, 0.1, {"u": 1.0})
     assert b.derivatives() == {"y": [1.0, 1.0]}
     assert a.derivatives() != b.derivatives()
@@ -303,20 +306,9 @@ def test_start_values_of_every_type(end_stop):
 
 def test_located_events_take_effect_where_they_happen(end_stop):
     """u = 0.7 reaches the stop at t = 1/0.7 = 1.43 s, inside a step of 0.1 s. Located, the contact starts
-    there; at the step boundary, at 1.5 s. Against the exact solution (RK4 with 10 substeps per step):
-    x = 0.7 t before, x = 1 + (u/k)(1 - exp(-k (t - t_c))) after."""
-    u, k, dt, t_c = 0.7, 10.0, 0.1, 1.0 / 0.7
-
-    def exact(t: float) -> float:
-        return u * t if t <= t_c else 1.0 + u / k * (1.0 - math.exp(-k * (t - t_c)))
-
-    errors = {}
-    for events in ("at-steps", "located"):
-        sub = FMU(fmu=str(end_stop), events=events, integrator="rk4", substeps=10)
-        worst = 0.0
-        for n in range(30):
-            sub.step(n * dt, dt, {"u": u})
-            worst = max(worst, abs(sub.derivatives()["y"][0] - exact((n + 1) * dt)))
-        errors[events] = worst
-        assert sub.events_handled == 1
+    there; at the step boundary, at 1.5 s. Against the exact solution (examples/fmu/events.py)."""
+    found = load_script(ROOT / "examples" / "fmu" / "events.py", "fmu_events").largest_errors(end_stop)
+    errors = {events: worst for events, (worst, _) in found.items()}
+    for _, handled in found.values():
+        assert handled == 1
     assert errors["located"] < 1e-6 < 1e-3 < errors["at-steps"], errors
