@@ -19,18 +19,19 @@ from .errors import (
     SubsystemUnavailable,
     TransportError,
 )
-from .subsystem import Description, Input, Output, Subsystem
+from .subsystem import Description, Input, Inputs, Output, Subsystem
 
 __version__ = "0.1.0"
 
 #: Version of the wire protocol; the handshake refuses a subsystem speaking another one.
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 
 __all__ = [
     "PROTOCOL_VERSION",
     "ConfigError",
     "Description",
     "Input",
+    "Inputs",
     "Output",
     "Subsystem",
     "CosimError",

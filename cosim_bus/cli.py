@@ -124,7 +124,13 @@ def _print_plan(co: Any, cfg: Any) -> None:
     print(f"  boundary {', '.join(plan.boundary)}; constraints {cons}")
     c = cfg.coordinator
     print(f"  {cfg.run.steps} steps of dt = {cfg.run.dt:g} s to t = {cfg.run.t_end:g} s; "
-          f"lambda = {c.lam:g}, n = {c.n}, eps0 = {c.eps0:g}, z-query {c.zquery}")
+          f"lambda = {c.lam:g}, n = {c.n}, eps0 = {c.eps0:g}, z-query {c.zquery}"
+          + (f", coupling {c.coupling} (order {c.coupling_order})" if c.coupling != "hold" else ""))
+    from .runtime.coupling import extrapolation_warning
+
+    warning = extrapolation_warning(c, cfg.run.dt)
+    if warning:
+        print(f"  {warning}")
 
 
 def _prepare(co: Any, cfg: Any, quiet: bool) -> None:
@@ -159,6 +165,8 @@ def _finish(summary: Any, out: Path, plots_wanted: bool) -> int:
           + (f" ({summary.queries_per_step:.3g} bus queries: the requests to "
              + "; ".join(_some(g) for g in summary.batches.values()) + " go in one query per process)"
              if summary.batches else ""))
+    if summary.coupling != "hold":
+        print("  " + _coupling_line(summary))
     if summary.status == "completed":
         print(f"  {verdict} (tol {summary.tol:g}): late max|g| = {_fmt(summary.late_max_abs_g)}, "
               f"late max|s| = {_fmt(summary.late_max_abs_s)}, max|s| = {_fmt(summary.max_abs_s)}; final {z}")
@@ -170,6 +178,17 @@ def _finish(summary: Any, out: Path, plots_wanted: bool) -> int:
     files = ["results.csv", "summary.json"] + [p.name for p in plots]
     print(f"  results in {out}/: {', '.join(files)}")
     return 0 if summary.status == "completed" else 1
+
+
+def _coupling_line(summary: Any) -> str:
+    """How the coupling form did: passes per step, and what did not settle."""
+    line = (f"coupling {summary.coupling} (order {summary.coupling_order}): "
+            f"{_fmt(summary.coupling_passes_per_step)} passes per step (subsystem steps per macro step, repeats "
+            f"counted); largest connection defect {_fmt(summary.coupling_max_defect)}")
+    if summary.coupling_unconverged_steps:
+        line += (f"; {summary.coupling_unconverged_steps} step(s) kept unsettled after coordinator."
+                 "coupling_max_passes passes")
+    return line
 
 
 def cmd_run(args: argparse.Namespace) -> int:

@@ -93,6 +93,16 @@ class CoordinatorSettings(_Table):
                                 description="|s| rising at each of this many steps in a row ...")
     diverge_growth: float = Field(100.0, gt=1, allow_inf_nan=False,
                                   description="... by this factor overall stops the run as diverged")
+    coupling: Literal["hold", "extrapolate", "iterate"] = Field(
+        "hold", description="how z varies over a step: hold (held, the paper's scheme, first order); extrapolate "
+        "(the polynomial through the last z's, one pass); iterate (through the last z's and the step's own end "
+        "value, the step repeated from the subsystems' checkpoints until that value settles)")
+    coupling_order: int = Field(1, ge=1, le=4, description="degree of the polynomial of z over a step "
+                                "(extrapolate and iterate)")
+    coupling_tol: float = Field(1e-9, gt=0, lt=1, description="iterate: the step is repeated until z at its end "
+                                "moves less than this, relative to max(1, |z|)")
+    coupling_max_passes: int = Field(12, ge=2, le=64, description="iterate: the most passes of one step (the "
+                                     "last is kept, and counted in the summary, when they do not settle)")
 
 
 class InputLink(_Table):

@@ -24,8 +24,12 @@ How the contract is met from what an FMU exposes:
 * d y^(q) / d u comes from ``fmi2GetDirectionalDerivative`` when the FMU provides it and is named as the
   source (``source = "part.fmu"``); otherwise the coordinator takes central differences of y^(q);
 * ``step`` integrates the FMU's continuous states with the chosen integrator (cosim_bus.integrators),
-  inputs held, calling ``fmi2GetDerivatives``; ``save_state`` / ``restore_state`` keep time and states,
-  so a run can resume after the service restarts.
+  calling ``fmi2GetDerivatives``. Held inputs are set once per step; polynomial inputs (the FMU declares
+  ``input_order``, so the coordinator may send them) are set with ``fmi2SetReal`` at every time the FMU is
+  evaluated at: the integrator's stages, the bisection's trial points, the end of the step and its events;
+* ``save_state`` / ``restore_state`` keep time, states and what the event handling carries from step to
+  step (the event indicators, the next time event), so a run can resume after the service restarts and a
+  step can be repeated.
 
 Events: an FMU with event indicators or time events is refused unless ``events = "located"`` (each event
 is found inside the step, by bisection on the indicators, and handled where it happens) or ``"at-steps"``
@@ -54,7 +58,7 @@ from pathlib import Path
 import numpy as np
 
 from . import integrators
-from .subsystem import Description, Input, Output, Subsystem, derivative_name
+from .subsystem import MAX_INPUT_ORDER, Description, Input, Inputs, Output, Subsystem, derivative_name
 
 __all__ = ["FMU", "fmu_class", "check_fmu", "inspect_fmu", "ModelDescription", "Variable", "read_model_description",
            "platform_folder"]
@@ -303,7 +307,7 @@ class FMU(Subsystem):
         an event indicator, a time event passed or the FMU's own request starts an event iteration there
         (an event inside a step takes effect at its end, as with any fixed-step integrator).
         ``"located"``: an event inside a step is found (a time event, or an indicator's sign change by
-        bisection) and handled where it happens, and the step goes on from there with the inputs held.
+        bisection) and handled where it happens, and the step goes on from there.
     """
 
     def __init__(self, fmu: str = "", integrator: str = "euler", substeps: int = 1,
@@ -376,6 +380,7 @@ class FMU(Subsystem):
         self._trial_x = (ctypes.c_double * self._n)()  # states at the integrator's stages and the bisection
         self._dx = (ctypes.c_double * self._n)()
         self._t = 0.0
+        self._poly: Inputs | None = None  # during a step with polynomial inputs: they, set at each evaluation
         self._call("fmi2SetupExperiment", self._c, 0, 0.0, 0.0, 0, 0.0)
         by_name = {v.name: v for v in md.variables}
         for name, value in (start or {}).items():
@@ -451,7 +456,9 @@ class FMU(Subsystem):
             self._call("fmi2SetReal", self._c, self._in_vrs, len(self._inputs), vals)
 
     def _set_trial(self, t: float, x: np.ndarray) -> None:
-        """Time and states for an evaluation that is not (yet) the FMU's state."""
+        """Time and states (and polynomial inputs) for an evaluation that is not (yet) the FMU's state."""
+        if self._poly is not None:
+            self._set_inputs(self._poly.at(t))
         self._call("fmi2SetTime", self._c, t)
         self._trial_x[:] = x.tolist()
         self._call("fmi2SetContinuousStates", self._c, self._trial_x, self._n)
@@ -464,10 +471,18 @@ class FMU(Subsystem):
     # -- the subsystem contract ------------------------------------------------------------------------
     def describe(self) -> Description:
         return Description(inputs=[Input(v.name, v.unit) for v in self._inputs],
-                           outputs=[Output(o.name, len(self._chains[o.name][0]), o.unit) for o in self._outputs])
+                           outputs=[Output(o.name, len(self._chains[o.name][0]), o.unit) for o in self._outputs],
+                           input_order=MAX_INPUT_ORDER if self._inputs else 0)
 
     def step(self, t: float, dt: float, u: Mapping[str, float]) -> None:
-        self._set_inputs(u)
+        self._set_inputs(u)  # held inputs: once for the step (a plain mapping is held too)
+        self._poly = u if isinstance(u, Inputs) and u.order > 0 and self._inputs else None
+        try:
+            self._step(t, dt)
+        finally:
+            self._poly = None
+
+    def _step(self, t: float, dt: float) -> None:
         t0, x0, span = t, np.array(self._x[:], dtype=float), dt  # what is left of the step
         for _ in range(_MAX_EVENTS_PER_STEP):
             x1 = self._advance(t0, x0, span, dt)
@@ -503,6 +518,8 @@ class FMU(Subsystem):
 
     def _commit(self, t: float, x: np.ndarray) -> bool:
         """Make (t, x) the FMU's state and end the integrator step; whether the FMU asks for an event."""
+        if self._poly is not None:
+            self._set_inputs(self._poly.at(t))  # the inputs at t, for the event handling there
         self._t = t
         self._call("fmi2SetTime", self._c, t)
         self._x = (ctypes.c_double * self._n)(*x.tolist())
@@ -568,18 +585,27 @@ class FMU(Subsystem):
         return out
 
     def save_state(self) -> bytes:
-        return np.array([self._t, *self._x[:]], dtype=float).tobytes()
+        """Time, states, event indicators (the reference for the next sign change), the next time event (NaN:
+        none) and the count of events handled."""
+        nxt = math.nan if self._next_event is None else self._next_event
+        return np.array([self._t, *self._x[:], *self._z[:], nxt, self.events_handled], dtype=float).tobytes()
 
     def restore_state(self, data: bytes) -> None:
         saved = np.frombuffer(data, dtype=float)
-        if saved.size != self._n + 1:
-            raise ValueError(f"a saved state of this FMU holds {self._n + 1} numbers, got {saved.size}")
+        n, size = self._n, self._n + self._n_ev + 3
+        if saved.size not in (size, n + 1):  # n + 1: time and states only, as saved before
+            raise ValueError(f"a saved state of this FMU holds {size} numbers, got {saved.size}")
         self._t = float(saved[0])
-        self._x = (ctypes.c_double * self._n)(*saved[1:].tolist())
+        self._x = (ctypes.c_double * n)(*saved[1:n + 1].tolist())
         self._call("fmi2SetTime", self._c, self._t)
-        self._call("fmi2SetContinuousStates", self._c, self._x, self._n)
+        self._call("fmi2SetContinuousStates", self._c, self._x, n)
         if self._events != "refuse":  # modes follow from the restored states (discrete states are not saved)
             self._event()
+        if saved.size == size:  # as they were, not as this event iteration (at other inputs) makes them
+            self._z[:] = saved[n + 1:n + 1 + self._n_ev].tolist()
+            nxt = float(saved[-2])
+            self._next_event = None if math.isnan(nxt) else nxt
+            self.events_handled = int(saved[-1])
 
 
 def fmu_class(path: Path, md: ModelDescription) -> type[FMU]:

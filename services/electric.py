@@ -20,6 +20,8 @@ no relative order; it declares ``order`` (default 2) and exposes i_s, ..., i_s^(
 ``VoltageSource`` is the ideal voltage source e(t) = V0 + V1 sin(w t + phi), output ``v``, the same way.
 
 Common parameters: ``integrator`` (euler, heun, rk4) and ``substeps`` (integrator steps per macro step).
+The branches read their input at the integrator's stage times, so it may vary over the step (polynomial
+inputs); all classes save and restore their whole state.
 Serve one with ``cosim serve services/electric.py:InductiveBranch --name L1``.
 """
 
@@ -30,8 +32,9 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from cosim_bus import Description, Output, Subsystem
-from cosim_bus.integrators import get_integrator, substeps
+from cosim_bus import Description, Inputs, Output, Subsystem
+from cosim_bus.integrators import Stepped
+from cosim_bus.subsystem import MAX_INPUT_ORDER
 
 # exp() argument above which the diode law continues linearly (keeps a wild trial input finite)
 _EXP_MAX = 40.0
@@ -51,24 +54,7 @@ def _check_positive(**values: float) -> None:
             raise ValueError(f"{name} must be a positive finite number, got {value!r}")
 
 
-class _Stepped(Subsystem):
-    """Shared stepping: the supplier's integrator applied ``substeps`` times per macro step."""
-
-    def __init__(self, integrator: str, substeps: int) -> None:
-        if int(substeps) < 1:
-            raise ValueError(f"substeps must be >= 1, got {substeps!r}")
-        self._integrate = get_integrator(integrator)
-        self._substeps = int(substeps)
-        self._x = np.zeros(0)
-
-    def _rhs(self, x: np.ndarray, u: float) -> np.ndarray:
-        raise NotImplementedError
-
-    def _advance(self, t: float, dt: float, u: float) -> None:
-        self._x = substeps(self._integrate, lambda _t, x: self._rhs(x, u), t, self._x, dt, self._substeps)
-
-
-class InductiveBranch(_Stepped):
+class InductiveBranch(Stepped):
     """Series R-L(-E) branch, optionally ending in a diode-like conductance parallel to C_d."""
 
     def __init__(self, L: float = 0.5, R: float = 1.0, E: float = 0.0, diode: bool = False, C_d: float = 0.5,
@@ -81,7 +67,7 @@ class InductiveBranch(_Stepped):
         self._x = np.array([i0, vd0 if diode else 0.0], dtype=float)
 
     def describe(self) -> Description:
-        return Description(inputs=["v"], outputs=[Output("i", 1, "A")])
+        return Description(inputs=["v"], outputs=[Output("i", 1, "A")], input_order=MAX_INPUT_ORDER)
 
     def _rhs(self, x: np.ndarray, v: float) -> np.ndarray:
         i, vd = x
@@ -90,8 +76,8 @@ class InductiveBranch(_Stepped):
         return np.array([(v - self._R * i - self._E - vd) / self._L,
                          (i - diode_current(vd, self._Is, self._VT)) / self._Cd])
 
-    def step(self, t: float, dt: float, u: Mapping[str, float]) -> None:
-        self._advance(t, dt, float(u["v"]))
+    def step(self, t: float, dt: float, u: Inputs) -> None:
+        self._advance(t, dt, u, "v")
 
     def derivatives(self) -> dict[str, list[float]]:
         return {"i": [float(self._x[0])]}
@@ -103,7 +89,7 @@ class InductiveBranch(_Stepped):
         return {"i": {"v": 1.0 / self._L}}
 
 
-class CapacitiveBranch(_Stepped):
+class CapacitiveBranch(Stepped):
     """Capacitor with an optional leak resistor, diode-like conductance and series resistance."""
 
     def __init__(self, C: float = 1.0, G_leak: float = 0.0, R_s: float = 0.0, diode: bool = False,
@@ -119,15 +105,16 @@ class CapacitiveBranch(_Stepped):
         self._x = np.array([v0], dtype=float)
 
     def describe(self) -> Description:
-        return Description(inputs=["i"], outputs=[Output("v", 0 if self._Rs > 0 else 1, "V")])
+        return Description(inputs=["i"], outputs=[Output("v", 0 if self._Rs > 0 else 1, "V")],
+                           input_order=MAX_INPUT_ORDER)
 
     def _rhs(self, x: np.ndarray, i: float) -> np.ndarray:
         vc = x[0]
         leak = self._G * vc + (diode_current(vc, self._Is, self._VT) if self._diode else 0.0)
         return np.array([(i - leak) / self._C])
 
-    def step(self, t: float, dt: float, u: Mapping[str, float]) -> None:
-        self._advance(t, dt, float(u["i"]))
+    def step(self, t: float, dt: float, u: Inputs) -> None:
+        self._advance(t, dt, u, "i")
 
     def derivatives(self) -> dict[str, list[float]]:
         return {"v": [] if self._Rs > 0 else [float(self._x[0])]}
@@ -161,8 +148,14 @@ class _Sine(Subsystem):
     def describe(self) -> Description:
         return Description(inputs=[], outputs=[Output(self.PORT, self._order, self.UNIT)])
 
-    def step(self, t: float, dt: float, u: Mapping[str, float]) -> None:
+    def step(self, t: float, dt: float, u: Inputs) -> None:
         self._t = t + dt
+
+    def save_state(self) -> bytes:
+        return np.array([self._t]).tobytes()
+
+    def restore_state(self, data: bytes) -> None:
+        self._t = float(np.frombuffer(data, dtype=float)[0])
 
     def derivatives(self) -> dict[str, list[float]]:
         return {self.PORT: [self.value(self._t, k) for k in range(self._order)]}

@@ -6,6 +6,9 @@ on u). Then y^(k) = C_i A^k x for k < q and y^(q) = C_i A^q x + C_i A^(q-1) B u.
 
 Parameters: ``A`` (n x n), ``B`` (n x nu), ``C`` (ny x n), ``D`` (ny x nu, default 0), ``x0`` (n),
 ``inputs`` and ``outputs`` (port names, default u1.. and y1..), ``integrator`` (euler, heun, rk4).
+
+The inputs are read at the integrator's stage times, so they may vary over the step (polynomial inputs);
+the state x is saved and restored.
 """
 
 from __future__ import annotations
@@ -14,8 +17,9 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from cosim_bus import Description, Output, Subsystem
+from cosim_bus import Description, Inputs, Output, Subsystem
 from cosim_bus.integrators import get_integrator
+from cosim_bus.subsystem import MAX_INPUT_ORDER
 
 
 class LTI(Subsystem):
@@ -74,15 +78,22 @@ class LTI(Subsystem):
 
     def describe(self) -> Description:
         return Description(
-            inputs=self._inputs, outputs=[Output(o, q) for o, q in zip(self._outputs, self._orders)]
+            inputs=self._inputs, outputs=[Output(o, q) for o, q in zip(self._outputs, self._orders)],
+            input_order=MAX_INPUT_ORDER if self._inputs else 0,
         )
 
     def _u(self, u: Mapping[str, float]) -> np.ndarray:
         return np.array([u[name] for name in self._inputs], dtype=float)
 
-    def step(self, t: float, dt: float, u: Mapping[str, float]) -> None:
-        bu = self._B @ self._u(u)
-        self._x = self._integrate(lambda _t, x: self._A @ x + bu, t, self._x, dt)
+    def step(self, t: float, dt: float, u: Inputs) -> None:
+        inputs = u if isinstance(u, Inputs) else Inputs(u, t)  # a plain mapping: held
+        self._x = self._integrate(lambda tau, x: self._A @ x + self._B @ self._u(inputs.at(tau)), t, self._x, dt)
+
+    def save_state(self) -> bytes:
+        return self._x.tobytes()
+
+    def restore_state(self, data: bytes) -> None:
+        self._x = np.frombuffer(data, dtype=float).copy()
 
     def derivatives(self) -> dict[str, list[float]]:
         return {o: [float(r @ self._x) for r in rows[:q]]

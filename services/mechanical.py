@@ -17,7 +17,8 @@ force F (input)::
 
     M x'' = M g + F0 sin(w t) + F;          outputs x (order 2) and v (order 1)
 
-Common parameters: ``integrator`` (euler, heun, rk4) and ``substeps`` per macro step.
+Common parameters: ``integrator`` (euler, heun, rk4) and ``substeps`` per macro step. Both read F at the
+integrator's stage times (so it may vary over the step: polynomial inputs) and save and restore their state.
 """
 
 from __future__ import annotations
@@ -27,8 +28,9 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from cosim_bus import Description, Output, Subsystem
+from cosim_bus import Description, Inputs, Output, Subsystem
 from cosim_bus.integrators import get_integrator, substeps
+from cosim_bus.subsystem import MAX_INPUT_ORDER
 
 G = 9.81
 
@@ -47,20 +49,33 @@ class _Body(Subsystem):
         self._a0: float | None = None  # end acceleration at F = 0 for the current state (top is affine in F)
 
     def describe(self) -> Description:
-        return Description(inputs=["F"], outputs=[Output("x", 2, "m"), Output("v", 1, "m/s")])
+        return Description(inputs=["F"], outputs=[Output("x", 2, "m"), Output("v", 1, "m/s")],
+                           input_order=MAX_INPUT_ORDER)
 
     def _accel(self, t: float, x: np.ndarray, F: float) -> np.ndarray:
         raise NotImplementedError
 
-    def step(self, t: float, dt: float, u: Mapping[str, float]) -> None:
-        F, n = float(u["F"]), self._n
+    def step(self, t: float, dt: float, u: Inputs) -> None:
+        n = self._n
+        inputs = u if isinstance(u, Inputs) else Inputs(u, t)  # a plain mapping: held
 
         def rhs(tt: float, x: np.ndarray) -> np.ndarray:
-            return np.concatenate([x[n:], self._accel(tt, x, F)])
+            return np.concatenate([x[n:], self._accel(tt, x, float(inputs.at(tt)["F"]))])
 
         self._x = substeps(self._integrate, rhs, t, self._x, dt, self._substeps)
         self._t = t + dt
         self._a0 = None
+
+    def save_state(self) -> bytes:
+        return np.array([self._t, *self._x.tolist()]).tobytes()
+
+    def restore_state(self, data: bytes) -> None:
+        saved = np.frombuffer(data, dtype=float)
+        if saved.size != 2 * self._n + 1:
+            raise ValueError(f"a saved state of this body holds {2 * self._n + 1} numbers, got {saved.size}")
+        self._t = float(saved[0])
+        self._x = saved[1:].copy()
+        self._a0 = None  # recomputed by top() for the restored state
 
     def derivatives(self) -> dict[str, list[float]]:
         n = self._n

@@ -20,8 +20,9 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from cosim_bus import Description, Subsystem
+from cosim_bus import Description, Inputs, Subsystem
 from cosim_bus.integrators import get_integrator
+from cosim_bus.subsystem import MAX_INPUT_ORDER
 
 # fct and its derivative d fct / du
 FUNCTIONS = {
@@ -46,15 +47,22 @@ class SubsystemA(Subsystem):
         self._x = np.array(x0, dtype=float)
 
     def describe(self) -> Description:
-        return Description(inputs=["u"], outputs={"y": 2})
+        # the input is read at the integrator's stage times (u.at), so it may vary over the step
+        return Description(inputs=["u"], outputs={"y": 2}, input_order=MAX_INPUT_ORDER)
 
-    def step(self, t: float, dt: float, u: Mapping[str, float]) -> None:
-        f_u = self._fct(u["u"])
+    def step(self, t: float, dt: float, u: Inputs) -> None:
+        fct = self._fct
 
-        def rhs(_t: float, x: np.ndarray) -> np.ndarray:
-            return np.array([x[1], -x[0] - x[1] - x[2] + f_u, x[0] + x[1]])
+        def rhs(tau: float, x: np.ndarray) -> np.ndarray:
+            return np.array([x[1], -x[0] - x[1] - x[2] + fct(u.at(tau)["u"]), x[0] + x[1]])
 
         self._x = self._integrate(rhs, t, self._x, dt)
+
+    def save_state(self) -> bytes:
+        return self._x.tobytes()
+
+    def restore_state(self, data: bytes) -> None:
+        self._x = np.frombuffer(data, dtype=float).copy()
 
     def derivatives(self) -> dict[str, list[float]]:
         return {"y": [float(self._x[0]), float(self._x[1])]}

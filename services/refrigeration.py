@@ -25,7 +25,8 @@ Output: ``mdot`` (flow into the pipe), relative order 1::
     dp_acc/dt = (R T_v / V_a) (mdot - mdot_c)
     mdot_c    = eta V_disp p_acc / (R T_v)                    compressor: fixed displacement, suction density
 
-Both use their supplier's integrator (``integrator``, ``substeps`` per macro step).
+Both use their supplier's integrator (``integrator``, ``substeps`` per macro step), read their input at
+its stage times (so it may vary over the step: polynomial inputs) and save and restore their state.
 """
 
 from __future__ import annotations
@@ -35,8 +36,9 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from cosim_bus import Description, Output, Subsystem
-from cosim_bus.integrators import get_integrator, substeps
+from cosim_bus import Description, Inputs, Output
+from cosim_bus.integrators import Stepped
+from cosim_bus.subsystem import MAX_INPUT_ORDER
 
 R_GAS = 81.49e-3   # J/(g K): specific gas constant of R134a, 8.314 / 102.03
 H_FG = 198.0       # J/g: latent heat of vaporisation near -10 C
@@ -50,28 +52,13 @@ def t_sat(p: float) -> float:
     return 1.0 / (1.0 / T0 - (R_GAS / H_FG) * math.log(max(p, 1e-6) / P0)) - KELVIN
 
 
-class _Lumped(Subsystem):
-    def __init__(self, integrator: str, substeps: int) -> None:
-        if int(substeps) < 1:
-            raise ValueError(f"substeps must be >= 1, got {substeps!r}")
-        self._integrate = get_integrator(integrator)
-        self._substeps = int(substeps)
-        self._x = np.zeros(0)
-
-    def _rhs(self, x: np.ndarray, u: float) -> np.ndarray:
-        raise NotImplementedError
-
-    def _advance(self, t: float, dt: float, u: float) -> None:
-        self._x = substeps(self._integrate, lambda _t, x: self._rhs(x, u), t, self._x, dt, self._substeps)
-
-
 def _positive(**values: float) -> None:
     for name, value in values.items():
         if not (value > 0 and math.isfinite(value)):
             raise ValueError(f"{name} must be a positive finite number, got {value!r}")
 
 
-class Evaporator(_Lumped):
+class Evaporator(Stepped):
     """Orifice + two-phase volume + wall; outlet pressure out, outlet vapour flow in."""
 
     def __init__(self, p_cond: float = 10.0, K_v: float = 5.0, V_v: float = 0.002, T_v: float = 268.0,
@@ -89,7 +76,7 @@ class Evaporator(_Lumped):
         self._dp0: float | None = None  # dp/dt at mdot = 0 for the current state
 
     def describe(self) -> Description:
-        return Description(inputs=["mdot"], outputs=[Output("p", 1, "bar")])
+        return Description(inputs=["mdot"], outputs=[Output("p", 1, "bar")], input_order=MAX_INPUT_ORDER)
 
     def flows(self, x: np.ndarray) -> tuple[float, float]:
         """(mdot_in, mdot_ev) in g/s at state x."""
@@ -103,9 +90,13 @@ class Evaporator(_Lumped):
         return np.array([self._c * (m_ev - mdot), m_in - m_ev,
                          (self._UAa * (self._Tair - x[2]) - H_FG * m_ev) / self._Cw])
 
-    def step(self, t: float, dt: float, u: Mapping[str, float]) -> None:
-        self._advance(t, dt, float(u["mdot"]))
+    def step(self, t: float, dt: float, u: Inputs) -> None:
+        self._advance(t, dt, u, "mdot")
         self._dp0 = None
+
+    def restore_state(self, data: bytes) -> None:
+        super().restore_state(data)
+        self._dp0 = None  # recomputed by top() for the restored state
 
     def derivatives(self) -> dict[str, list[float]]:
         return {"p": [float(self._x[0])]}
@@ -119,7 +110,7 @@ class Evaporator(_Lumped):
         return {"p": {"mdot": -self._c}}
 
 
-class SuctionLine(_Lumped):
+class SuctionLine(Stepped):
     """Pipe inertance with quadratic friction into an accumulator drained by the compressor."""
 
     def __init__(self, inertance: float = 1e5, K_f: float = 1.28e-4, V_a: float = 0.01, T_v: float = 268.0,
@@ -135,15 +126,19 @@ class SuctionLine(_Lumped):
         self._dm0: float | None = None
 
     def describe(self) -> Description:
-        return Description(inputs=["p"], outputs=[Output("mdot", 1, "g/s")])
+        return Description(inputs=["p"], outputs=[Output("mdot", 1, "g/s")], input_order=MAX_INPUT_ORDER)
 
     def _rhs(self, x: np.ndarray, p: float) -> np.ndarray:
         m, pa = x
         return np.array([self._gain * (p - pa - self._Kf * m * abs(m)), self._ca * (m - self._drain * pa)])
 
-    def step(self, t: float, dt: float, u: Mapping[str, float]) -> None:
-        self._advance(t, dt, float(u["p"]))
+    def step(self, t: float, dt: float, u: Inputs) -> None:
+        self._advance(t, dt, u, "p")
         self._dm0 = None
+
+    def restore_state(self, data: bytes) -> None:
+        super().restore_state(data)
+        self._dm0 = None  # recomputed by top() for the restored state
 
     def derivatives(self) -> dict[str, list[float]]:
         return {"mdot": [float(self._x[0])]}

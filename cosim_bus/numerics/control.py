@@ -1,4 +1,4 @@
-"""The discrete-time sliding-mode control law (ALGORITHM.md §4, the paper's Eqs. 42 and 44-45).
+"""The discrete-time sliding-mode control law (docs/algorithm.md §4, the paper's Eqs. 42 and 44-45).
 
 Kernel functions on numpy arrays, and :func:`multirate_update`, the fast loop of Table 1 from point B:
 n Newton steps on s(z) = 0, each saturated to eps0. It evaluates s and J through an *oracle*, so it
@@ -81,7 +81,7 @@ def newton_direction(J: FloatArray, s: FloatArray) -> FloatArray:
 
 
 def fd_steps(z: FloatArray, rel: float) -> FloatArray:
-    """Central-difference steps h_l = rel * max(1, |z_l|) (ALGORITHM.md §3)."""
+    """Central-difference steps h_l = rel * max(1, |z_l|) (docs/algorithm.md §3)."""
     return rel * np.maximum(1.0, np.abs(z))
 
 
@@ -95,6 +95,7 @@ class UpdateResult:
     evaluations: int  # oracle calls made (the first, given, not counted)
     saturated: int = 0  # fast iterations whose Newton step was cut to eps0
     jacobian: float = math.nan  # smallest |singular value| of J met, a measure of how well s responds to z
+    ended_saturated: bool = False  # the last fast iteration's step was cut: z is still reaching s = 0
 
 
 def multirate_update(
@@ -137,12 +138,15 @@ def multirate_update(
     remnant = 0.0
     evaluations = saturated = 0
     j_min = _smallest_singular(J)
+    cut = False
     for i in range(n):
         delta0 = newton_direction(J, s)
         delta = saturate(delta0, eps0)
-        if float(np.abs(delta0).max()) > eps0:
+        cut = float(np.abs(delta0).max()) > eps0
+        if cut:
             saturated += 1
         if float(np.abs(delta).max()) <= _NOOP * max(1.0, float(np.abs(z).max())):
+            cut = False
             break  # z would not change beyond round-off: the remaining iterations are no-ops
         z_next = z + delta
         s_next, J_next = oracle(z_next, i < n - 1)
@@ -158,7 +162,8 @@ def multirate_update(
         if J_next is not None:
             J = J_next
             j_min = min(j_min, _smallest_singular(J))
-    return UpdateResult(z=z, s=s, remnant=remnant, evaluations=evaluations, saturated=saturated, jacobian=j_min)
+    return UpdateResult(z=z, s=s, remnant=remnant, evaluations=evaluations, saturated=saturated, jacobian=j_min,
+                        ended_saturated=cut)
 
 
 #: The scalar form of :data:`Oracle` (p = 1): ``oracle(z, jacobian) -> (s, J or None)`` on floats.
@@ -192,13 +197,16 @@ def multirate_update_scalar(
     remnant = 0.0
     evaluations = saturated = 0
     j_min = abs(J)
+    cut = False
     for i in range(n):
         delta0 = _scalar_direction(J, s)
         size = abs(delta0)
         delta = delta0 if size <= eps0 else delta0 * (eps0 / size)
-        if size > eps0:
+        cut = size > eps0
+        if cut:
             saturated += 1
         if abs(delta) <= _NOOP * max(1.0, abs(z)):
+            cut = False
             break  # z would not change beyond round-off: the remaining iterations are no-ops
         z_next = z + delta
         s_next, J_next = oracle(z_next, i < n - 1)
@@ -215,7 +223,7 @@ def multirate_update_scalar(
             J = J_next
             j_min = min(j_min, abs(J))
     return UpdateResult(z=np.array([z]), s=np.array([s]), remnant=remnant, evaluations=evaluations,
-                        saturated=saturated, jacobian=j_min)
+                        saturated=saturated, jacobian=j_min, ended_saturated=cut)
 
 
 def _smallest_singular(J: FloatArray) -> float:

@@ -1,4 +1,4 @@
-"""Bond-graph junctions compiled into boundary variables, constraint rows and ordinary links (ALGORITHM.md §5).
+"""Bond-graph junctions compiled into boundary variables, constraint rows and ordinary links (docs/algorithm.md §5).
 
 A junction joins bonds. At a common-effort junction (0-junction) every bond shares one effort and the
 flows, each counted into its element, sum to zero; a common-flow junction (1-junction) is the dual. Below,
@@ -157,7 +157,7 @@ class Compiled:
 
 def row_index(row: Row, orders: Mapping[str, int], driven: Iterable[str]) -> int | None:
     """Index of a row: 1 with explicit boundary terms, else 1 + the least q over outputs of driven
-    subsystems (ALGORITHM.md §2); None when the row depends on no boundary variable."""
+    subsystems (docs/algorithm.md §2); None when the row depends on no boundary variable."""
     if any(c != 0 for _, c in row.boundary):
         return 1
     drv = set(driven)

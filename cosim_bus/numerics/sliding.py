@@ -1,4 +1,4 @@
-"""Constraints, their DAE index and the sliding variable (ALGORITHM.md §2-3), as linear maps.
+"""Constraints, their DAE index and the sliding variable (docs/algorithm.md §2-3), as linear maps.
 
 The coordinator only ever sees outputs. Stacking them into two vectors makes every quantity a matrix
 product:

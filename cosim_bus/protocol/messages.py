@@ -3,7 +3,7 @@
 Every message carries a ``kind`` tag, the ``protocol`` version and the ``run_id``. Numbers are float64;
 vectors are lists of numbers and matrices lists of rows (the one rule for arrays, see ``codec``).
 
-Exchange, per run (ALGORITHM.md §4, Table 1)::
+Exchange, per run (docs/algorithm.md §4, Table 1)::
 
     coordinator                           subsystem service
     DescribeRequest(parameters)   ───▶    creates the model, state x_0
@@ -27,6 +27,7 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from .. import PROTOCOL_VERSION
+from ..subsystem import MAX_INPUT_ORDER  # the most input derivatives a step request carries
 
 __all__ = [
     "PROTOCOL_VERSION",
@@ -59,6 +60,8 @@ Matrix = list[list[float]]
 #: Limits that keep one message from exhausting a service (points per query, values per vector).
 MAX_POINTS = 4096
 MAX_PORTS = 4096
+#: The most passes of one step (``coupling = "iterate"`` repeats a step from its checkpoint).
+MAX_ATTEMPTS = 64
 
 
 class _Message(BaseModel):
@@ -91,6 +94,8 @@ class Capabilities(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
     jacobian: bool = False
     checkpoints: bool = False  # the service keeps checkpoints and answers RestoreRequest
+    repeat: bool = False  # the class can save and restore its state: a step can be repeated from memory
+    input_order: Annotated[int, Field(ge=0, le=MAX_INPUT_ORDER)] = 0  # inputs as polynomials up to this degree
 
 
 class DescribeRequest(_Message):
@@ -155,10 +160,15 @@ class WindowFit(BaseModel):
 
 
 class StepRequest(_Message):
-    """Advance from state ``step`` to ``step + 1`` with ``inputs`` held (declared input order).
+    """Advance from state ``step`` to ``step + 1`` with the inputs ``inputs`` at t.
 
+    ``input_derivatives[j - 1]`` holds d^j u / dt^j at t (j = 1..p, p at most the subsystem's declared
+    input order): the inputs over the step are their Taylor polynomial; none, the inputs are held.
     ``points`` (rows of inputs) ask for y^(q) at the new state right away, saving a round trip; with
     ``jacobian`` the reply also carries d y^(q)/d u at each point (if the subsystem offers it).
+
+    ``repeatable`` asks the service to keep the state before the step in its memory; ``attempt`` > 0
+    repeats the step from that state with other inputs (the passes of ``coupling = "iterate"``).
     """
 
     kind: Literal["step"] = "step"
@@ -166,6 +176,10 @@ class StepRequest(_Message):
     t: float
     dt: Annotated[float, Field(gt=0)]
     inputs: Annotated[Vector, Field(max_length=MAX_PORTS)]
+    input_derivatives: Annotated[list[Annotated[Vector, Field(max_length=MAX_PORTS)]],
+                                 Field(max_length=MAX_INPUT_ORDER)] = Field(default_factory=list)
+    repeatable: bool = False
+    attempt: Annotated[int, Field(ge=0, le=MAX_ATTEMPTS)] = 0
     points: Annotated[Matrix, Field(max_length=MAX_POINTS)] = Field(default_factory=list)
     jacobian: bool = False
     window: WindowSpec | None = None
@@ -177,6 +191,7 @@ class StepReply(_Message):
     kind: Literal["stepped"] = "stepped"
     subsystem: Name
     step: int
+    attempt: int = 0
     derivatives: Matrix
     top: Matrix = Field(default_factory=list)
     jacobian: list[Matrix] = Field(default_factory=list)

@@ -52,6 +52,7 @@ from ..protocol import (
 )
 from ..subsystem import derivative_name
 from ..transport.base import Phase, Transport
+from .coupling import Coupling, Pass, coupling_problems, make_coupling, stability_note
 from .plan import Plan, SubsystemPlan, compile_plan
 from .results import ResultsWriter, RunSummary, write_summary
 
@@ -131,6 +132,8 @@ class Coordinator:
         self.interruptions: list[dict[str, Any]] = []
         #: Called with a subsystem's name to start it again (set by whoever started it), or None.
         self.restart: Callable[[str], None] | None = None
+        self.coupling: Coupling | None = None
+        self._resumed: set[tuple[str, int]] = set()  # (subsystem, state) brought back once already
 
     # -- messaging -----------------------------------------------------------------------------------
     def _exchange(self, phase: Phase, requests: Mapping[str, Any], step: int | None, sent: Any = None
@@ -204,9 +207,10 @@ class Coordinator:
                 if all(self._resume(n, phase, step) for n in gone):
                     attempt = 0
                     continue
+                again = " again, after it was brought back at this step" if (gone[0], step) in self._resumed else ""
                 raise SubsystemUnavailable(
-                    f"subsystem {gone[0]} is gone: no reply to the {phase} request (after {waited:.2f} s) and its "
-                    "liveliness token was lost (process killed, crashed, hung past its lease, or disconnected)",
+                    f"subsystem {gone[0]} is gone{again}: no reply to the {phase} request (after {waited:.2f} s) and "
+                    "its liveliness token was lost (process killed, crashed, hung past its lease, or disconnected)",
                     subsystem=gone[0], step=step, code="gone")
             if attempt > policy.retries:
                 name = next(iter(pending))
@@ -240,6 +244,11 @@ class Coordinator:
         state = step if phase in ("step", "top") else None
         if state is None:
             return False
+        if (name, state) in self._resumed:  # restored here once and lost again: it fails at this step
+            self.report(f"  subsystem {name} was lost again at step {step} after it was brought back there; "
+                        "not resuming it a second time")
+            return False
+        self._resumed.add((name, state))
         t0 = time.monotonic()
         self.report(f"  subsystem {name} was lost at step {step}; it keeps checkpoints, so waiting up to "
                     f"{self.faults.resume:g} s for it to come back")
@@ -284,10 +293,21 @@ class Coordinator:
     def _timeout(self) -> float:
         return float(getattr(self.transport, "timeout", 0.0))
 
+    def _unstable(self, lead: str = ". ") -> str:
+        """For a run with an extrapolated coupling that diverged: why (lambda against dt, the defect's growth)."""
+        c = self.coupling
+        if c is None or c.name != "extrapolate":
+            return ""
+        growth = c.defect_growth(self.config.coordinator.diverge_window)
+        return lead + stability_note(self.config.coordinator, self.config.run.dt) + (f"; {growth}" if growth else "")
+
     def _diagnosis(self, loop: _Loop | None) -> str:
         """What to change, by the paper's convergence condition (Eq. 50), from the run's recent steps."""
         co = self.config.coordinator
         head = f"By the convergence condition (paper Eq. 50) with lambda = {co.lam:g}, n = {co.n}, eps0 = {co.eps0:g}: "
+        unstable = self._unstable(lead="")
+        if unstable:
+            return unstable
         if loop is None or not loop.history:
             return head + ("raise n * eps0 if z cannot follow the drift of s, lower eps0 if the remnant |J^-1 R| "
                            "exceeds eps0, or raise lambda if J is too small")
@@ -328,6 +348,9 @@ class Coordinator:
         if problems:
             raise ConfigError(problems)
         self.plan = compile_plan(self.config, self.descriptions)
+        problems = coupling_problems(self.config.coordinator, self.plan, self.descriptions)
+        if problems:
+            raise ConfigError(problems)
         # subsystems that one process serves: their step and top requests in one query, if the bus can
         batches = {n: d.batch for n, d in self.descriptions.items() if d.batch in self.descriptions}
         use_batches = getattr(self.transport, "use_batches", None)
@@ -357,6 +380,9 @@ class Coordinator:
         if monitor is not None:
             monitor.status({"run_id": self.run_id, "status": "running", "step": 0, "steps_planned": N})
         loop: _Loop | None = None
+        coupling = make_coupling(self.config.coordinator, plan, cfg.dt)
+        self.coupling = coupling
+        attempt = 0
         try:
             loop = _Loop(self, plan)
             row = loop.initial(z)
@@ -364,15 +390,27 @@ class Coordinator:
             if monitor is not None:
                 monitor.row(row)
             stats.add(0.0, loop.s, loop.g)
-            sent = loop.send(0, z) if N else None
+            sent = loop.send(0, z, loop.y, coupling.begin(0, z, loop.y)) if N else None
             for step in range(N):
-                z, remnant = loop.complete(step, z, sent)
+                y_k = loop.y
+                while True:  # the passes of the step: one, unless the coupling form repeats it
+                    attempt = sent.ps.attempt
+                    z_new, remnant = loop.complete(step, z, sent)
+                    again = coupling.again(step, sent.ps, z_new, loop.y, loop.last_saturated)
+                    if again is None:
+                        break
+                    sent = loop.send(step, z, y_k, again)
+                attempt = 0
+                loop.accept(step)
+                coupling.accept(step, sent.ps, z_new, loop.y)
+                z = z_new
                 row = [(step + 1) * cfg.dt, *z.tolist(), *loop.s.tolist(), *loop.g.tolist(), *loop.y.tolist(),
                        remnant]
                 try:
                     if step + 1 < N:
                         k = step + 1
-                        sent = loop.send(k, z)  # the subsystems work on the next step ...
+                        # the subsystems work on the next step ...
+                        sent = loop.send(k, z, loop.y, coupling.begin(k, z, loop.y))
                 finally:  # ... while this one is written down (and it is, even if the sending failed)
                     writer.write(row)
                     stats.add(row[0], loop.s, loop.g)
@@ -388,19 +426,20 @@ class Coordinator:
                                         f"{i['step']} for {i['seconds']:.2f} s" for i in self.interruptions) + ")")
         except NonFiniteOutputError as exc:
             status, failed_step, culprit = "diverged", k, exc.subsystem
-            message = f"diverged at step {k} (t = {k * cfg.dt:.6g} s): {exc}"
+            message = f"diverged at step {k}{_at_pass(attempt)} (t = {k * cfg.dt:.6g} s): {exc}{self._unstable()}"
         except DivergenceError as exc:
             status, failed_step, culprit = "diverged", k, exc.subsystem
-            message = f"diverged at step {k} (t = {k * cfg.dt:.6g} s): {exc}. {self._diagnosis(loop)}"
+            message = (f"diverged at step {k}{_at_pass(attempt)} (t = {k * cfg.dt:.6g} s): {exc}. "
+                       f"{self._unstable(lead='') or self._diagnosis(loop)}")
         except NumericalError as exc:
             status, failed_step, culprit = "failed", k, exc.subsystem
-            message = f"failed at step {k} (t = {k * cfg.dt:.6g} s): {exc}"
+            message = f"failed at step {k}{_at_pass(attempt)} (t = {k * cfg.dt:.6g} s): {exc}"
         except SubsystemError as exc:
             status, failed_step, culprit = "failed", k, exc.subsystem
-            message = f"failed at step {k} (t = {k * cfg.dt:.6g} s): {exc}"
+            message = f"failed at step {k}{_at_pass(attempt)} (t = {k * cfg.dt:.6g} s): {exc}"
         except CosimError as exc:
             status, failed_step = "failed", k
-            message = f"failed at step {k} (t = {k * cfg.dt:.6g} s): {exc}"
+            message = f"failed at step {k}{_at_pass(attempt)} (t = {k * cfg.dt:.6g} s): {exc}"
         except KeyboardInterrupt:
             status, failed_step = "failed", k
             message = f"interrupted at step {k} (t = {k * cfg.dt:.6g} s); results up to there are kept"
@@ -422,6 +461,9 @@ class Coordinator:
             steps_per_s=done / loop_s if loop_s > 0 else math.nan,
             round_trips=self.round_trips, round_trips_per_step=self.round_trips / max(done, 1),
             window_fallbacks=loop.fallbacks if loop is not None else 0,
+            coupling=coupling.name, coupling_order=coupling.order,
+            coupling_passes_per_step=coupling.passes / max(done, 1) if done else math.nan,
+            coupling_unconverged_steps=coupling.unconverged, coupling_max_defect=coupling.max_defect,
             queries=queries, queries_per_step=queries / max(done, 1),
             batches=dict(getattr(self.transport, "batches", {})),
             interruptions=list(self.interruptions), diagnosis=diagnosis,
@@ -434,6 +476,11 @@ class Coordinator:
                             "message": message, "late_max_abs_g": _finite_or_none(stats.late_g),
                             "final_z": summary.final_z})
         return summary
+
+
+def _at_pass(attempt: int) -> str:
+    """", pass 3" for the fourth pass of an iterated step (passes counted from 0: the first is no repeat)."""
+    return f", pass {attempt + 1}" if attempt else ""
 
 
 # |d y^(q) / d theta| at or below this times max(1, |y^(q)|) is round-off of a window series.
@@ -478,12 +525,18 @@ class _Window:
 
 @dataclass(slots=True)
 class _Sent:
-    """The step requests of one step, as sent, and the transport's handle for their replies."""
+    """The step requests of one pass of a step, as sent, and the transport's handle for their replies."""
 
     requests: dict[str, bytes]
-    h: FloatArray  # the finite-difference steps at z_k
-    w: FloatArray  # the window half-widths at z_k
+    h: FloatArray  # the finite-difference steps at the fast loop's start
+    w: FloatArray  # the window half-widths at the fast loop's start
     handle: Any  # None: not sent yet (a transport without send/collect)
+    ps: Pass  # the pass (its coupling polynomial)
+    start: FloatArray  # where the fast loop starts: z_k, or the coupling's value at t_(k+1)
+    kept: dict[str, Any]  # replies of the previous pass, for the subsystems not stepped again
+
+
+_HELD = Pass()
 
 
 class _Loop:
@@ -533,6 +586,10 @@ class _Loop:
         self.scalar_grad: list[tuple[slice, list[float], list[float]]] = []  # ... at the last one with dT/dz
         self.cols = {sp.name: np.asarray(sp.fd_columns, dtype=np.intp) for sp in plan.subsystems}
         self.recent_dz: list[FloatArray] = []
+        self.moved: FloatArray | None = None  # the largest |z_(k+1) - start| over the passes of this step
+        self.last_res: Any = None
+        self.last_saturated = False
+        self.replies: dict[str, Any] = {}  # the step replies of the last pass
         self.cap = np.full(len(plan.boundary), self.n * self.eps0)  # widest window that fitted lately
         self.narrowed = False  # whether some cap is below n * eps0
         self.fallbacks = 0
@@ -790,37 +847,48 @@ class _Loop:
         self.y = self._outputs()
         return [0.0, *z.tolist(), *self.s.tolist(), *self.g.tolist(), *self.y.tolist(), math.nan]
 
-    def step(self, k: int, z: FloatArray) -> tuple[FloatArray, float]:
-        """Macro step k -> k+1 (Table 1, points A and B). Returns z_{k+1} and the step's remnant."""
-        return self.complete(k, z, self.send(k, z))
+    def send(self, k: int, z: FloatArray, y: FloatArray, ps: Pass = _HELD) -> _Sent:
+        """Point A of step k: send every subsystem its step request from (z_k, y_k), and return at once.
 
-    def send(self, k: int, z: FloatArray) -> _Sent:
-        """Point A of step k: send every subsystem its step request with z_k held, and return at once.
-
-        Those whose inputs depend on z alone also evaluate y^(q) at the new state for z_k (and its stencil)
-        in the same round trip, or fit a window around it.
+        ``ps`` is the pass of the coupling form: the inputs' derivatives over the step (none: held), where the
+        fast loop starts, and whether the step is repeatable or a repeat. Those whose inputs depend on z alone
+        also evaluate y^(q) at the new state for the fast loop's start (and its stencil) in the same round
+        trip, or fit a window around it.
         """
-        y = self.y
         windowed, early = self.windowed_names, self.early_names
-        h = fd_steps(z, self.fd) if early else z  # (placeholders: no stencil is asked for ...)
-        w = self._halfwidths(z) if windowed else z  # (... or no window)
+        start = z if ps.start is None else ps.start
+        h = fd_steps(start, self.fd) if early else start  # (placeholders: no stencil is asked for ...)
+        w = self._halfwidths(start) if windowed else start  # (... or no window)
         requests = {}
         t = k * self.dt
+        coupling = self.co.coupling
         for sp in self.plan.subsystems:
+            if ps.resend is not None and sp.name not in ps.resend:
+                continue
             u = self._inputs(sp, z, y)
-            pts = self._stencil(sp, z, y, True, h) if sp.name in early else []
+            pts = self._stencil(sp, start, y, True, h) if sp.name in early else []
+            du = coupling.input_derivatives(sp, ps.derivatives) if ps.derivatives is not None and sp.inputs \
+                and coupling is not None else []
             requests[sp.name] = pack(StepRequest, run_id=self.co.run_id, step=k, t=t, dt=self.dt, inputs=u.tolist(),
+                                     input_derivatives=du, repeatable=ps.repeatable, attempt=ps.attempt,
                                      points=pts, jacobian=bool(pts) and sp.analytic,
-                                     window=self._window_spec(sp, u, w) if sp.name in windowed else None)
+                                     window=self._window_spec(sp, u if start is z else self._inputs(sp, start, y), w)
+                                     if sp.name in windowed else None)
+        kept = {n: r for n, r in self.replies.items() if n not in requests} if ps.resend is not None else {}
         send = getattr(self.co.transport, "send", None)
-        return _Sent(requests, h, w, send("step", requests) if send is not None else None)
+        return _Sent(requests, h, w, send("step", requests) if send is not None else None, ps, start, kept)
 
     def complete(self, k: int, z: FloatArray, sent: _Sent) -> tuple[FloatArray, float]:
-        """Collect the replies of step k, then point B: n fast iterations. Returns z_{k+1} and the remnant."""
+        """Collect the replies of step k, then point B: n fast iterations from the pass's start (z_k when
+        held). Returns z_{k+1} and the remnant."""
         co, plan = self.co, self.plan
         h, w = sent.h, sent.w
+        z = sent.start
         windowed, early = self.windowed_names, self.early_names
         replies = co._exchange("step", sent.requests, k, sent=sent.handle)
+        if sent.kept:
+            replies = {**sent.kept, **replies}
+        self.replies = replies
         self.state = k + 1
         for sp in plan.subsystems:
             rep: StepReply = replies[sp.name]
@@ -939,11 +1007,23 @@ class _Loop:
         return self._finish(k, z, self._fast_loop(k, run, self._scalar_dTdz))
 
     def _finish(self, k: int, z: FloatArray, res: Any) -> tuple[FloatArray, float]:
-        """After the fast loop: the new s, g and y, and the divergence monitor."""
+        """After the fast loop of a pass: the new s, g and y."""
         self.s = res.s
         self.g = self.maps.g(self.d, self.T, res.z)
         self.y = self._outputs()
-        self.recent_dz = [*self.recent_dz[-2:], np.abs(res.z - z)]
+        moved = np.abs(res.z - z)
+        self.moved = moved if self.moved is None else np.maximum(self.moved, moved)
+        self.last_res = res
+        self.last_saturated = res.ended_saturated
+        return res.z, res.remnant
+
+    def accept(self, k: int) -> None:
+        """Step k is kept as its last pass left it: the window widths learn how far z moved, and the
+        divergence monitor looks at the step."""
+        res = self.last_res
+        assert res is not None and self.moved is not None
+        self.recent_dz = [*self.recent_dz[-2:], self.moved]
+        self.moved = None
         self.history.append(StepRecord(s=float(np.abs(res.s).max()), saturated=res.saturated / self.n,
                                        remnant=res.remnant, jacobian=res.jacobian))
         del self.history[:-200]
@@ -951,4 +1031,3 @@ class _Loop:
             first, last = self.history[-self.diverge_window - 1].s, self.history[-1].s
             raise DivergenceError(f"|s| grew at each of the last {self.diverge_window} steps, from {first:.3g} to "
                                   f"{last:.3g}", step=k)
-        return res.z, res.remnant

@@ -42,7 +42,7 @@ from ..protocol import (
     encode,
     pack,
 )
-from ..subsystem import Description, Subsystem
+from ..subsystem import Description, Inputs, Subsystem
 from .loader import bind_parameters
 
 __all__ = ["SubsystemService", "QueryBudget", "handle_batch"]
@@ -139,7 +139,9 @@ class SubsystemService:
         self._outputs: list[str] = []
         self._orders: list[int] = []
         self._state = 0
-        self._last_step: tuple[str, int, bytes] | None = None  # (run, step, encoded reply)
+        self._input_order = 0
+        self._last_step: tuple[str, int, int, bytes] | None = None  # (run, step, attempt, encoded reply)
+        self._before: tuple[int, bytes] | None = None  # (step, the state before it) of a repeatable step
         self.served = 0
 
     # -- entry point ---------------------------------------------------------------------------------
@@ -199,7 +201,8 @@ class SubsystemService:
         desc = sub.describe()
         if not isinstance(desc, Description):
             raise _Refused("bad_description", f"{self.factory.__name__}.describe() must return a Description")
-        self._sub, self._run_id, self._state, self._last_step = sub, req.run_id, 0, None
+        self._sub, self._run_id, self._state, self._last_step, self._before = sub, req.run_id, 0, None, None
+        self._input_order = desc.input_order
         self._used = {}
         if self.state_dir is not None and not self._checkpoint_path(req.run_id, 0).exists():
             self._checkpoint(sub, None)
@@ -212,7 +215,8 @@ class SubsystemService:
             inputs=[PortInfo(name=p.name, unit=p.unit) for p in desc.inputs],
             outputs=[OutputInfo(name=p.name, order=p.order, unit=p.unit) for p in desc.outputs],
             capabilities=Capabilities(jacobian=self.factory.offers_jacobian(),
-                                      checkpoints=self.state_dir is not None),
+                                      checkpoints=self.state_dir is not None,
+                                      repeat=self.factory.offers_checkpoints(), input_order=desc.input_order),
             initial=self._derivatives(),
             software=f"cosim-bus {__version__}; {self.factory.__module__}.{self.factory.__qualname__}",
             batch=self.batch,
@@ -229,18 +233,42 @@ class SubsystemService:
 
     def _step(self, req: StepRequest) -> bytes:
         sub = self._check_run(req.run_id)
-        if self._last_step is not None and self._last_step[:2] == (req.run_id, req.step):
-            return self._last_step[2]  # a retried request: answer from cache, never step twice
-        if req.step != self._state:
+        if self._last_step is not None and self._last_step[:3] == (req.run_id, req.step, req.attempt):
+            return self._last_step[3]  # a retried request: answer from cache, never step twice
+        repeat = req.attempt > 0 and req.step == self._state - 1
+        if repeat:
+            if self._before is None or self._before[0] != req.step:
+                raise _Refused("no_checkpoint", f"{self.name} cannot repeat step {req.step}: it kept no state from "
+                                                "before it (the step's first pass must be sent repeatable)")
+        elif req.step != self._state:
             raise _Refused("out_of_order", f"expected step {self._state}, got step {req.step}")
         if not (math.isfinite(req.t) and math.isfinite(req.dt)):
             raise _Refused("non_finite", f"t = {req.t!r} and dt = {req.dt!r} must both be finite")
         u = self._input_map(req.inputs, "inputs")
+        if len(req.input_derivatives) > self._input_order:
+            raise _Refused("input_order", f"the request carries {len(req.input_derivatives)} input derivatives; "
+                                          f"{self.name} uses inputs of order {self._input_order} at most "
+                                          "(its describe(): input_order)")
+        rows = [self._input_map(d, f"input_derivatives[{j}]") for j, d in enumerate(req.input_derivatives)]
         points = [self._input_map(p, f"points[{i}]") for i, p in enumerate(req.points)]
         if req.window is not None:
             self._check_window(req.window)
-        samples = self._charge(self._state + 1, len(points), req.window)  # before stepping: refused, no step
-        sub.step(float(req.t), float(req.dt), u)
+        if (req.repeatable or repeat) and not self.factory.offers_checkpoints():
+            raise _Refused("no_checkpoints", f"{self.name} cannot repeat a step: its class cannot save and restore "
+                                             "its state (save_state / restore_state)")
+        samples = self._charge(req.step + 1, len(points), req.window)  # before stepping: refused, no step
+        if repeat:
+            assert self._before is not None
+            sub.restore_state(self._before[1])
+            self._state = req.step
+        elif req.repeatable:
+            self._before = (req.step, sub.save_state())
+        try:
+            sub.step(float(req.t), float(req.dt), Inputs(u, req.t, rows))
+        except Exception:
+            if self._before is not None and self._before[0] == req.step:
+                sub.restore_state(self._before[1])  # a failed pass leaves the state of the last completed step
+            raise
         self._state += 1
         for old in [k for k in self._used if k < self._state - 4]:
             del self._used[old]
@@ -248,7 +276,7 @@ class SubsystemService:
         try:
             top, jac = self._evaluate(sub, points, req.jacobian)
             window = self._fit_window(sub, req.window, samples) if req.window is not None else None
-            reply = pack(StepReply, run_id=req.run_id, subsystem=self.name, step=req.step,
+            reply = pack(StepReply, run_id=req.run_id, subsystem=self.name, step=req.step, attempt=req.attempt,
                          derivatives=self._derivatives(), top=top, jacobian=jac, window=window)
         except _Refused as exc:
             reply = self._error(req.run_id, req.step, exc.code, str(exc))
@@ -256,7 +284,7 @@ class SubsystemService:
             log.exception("subsystem %s failed after step %d", self.name, req.step)
             reply = self._error(req.run_id, req.step, "subsystem_exception",
                                 f"{self.factory.__name__} raised {type(exc).__name__}: {exc}")
-        self._last_step = (req.run_id, req.step, reply)
+        self._last_step = (req.run_id, req.step, req.attempt, reply)
         if self.state_dir is not None:
             self._checkpoint(sub, reply)
         return reply
@@ -270,8 +298,9 @@ class SubsystemService:
         """Keep the state after the last step (and the reply to it) on disk; drop all but the last three."""
         path = self._checkpoint_path(self._run_id, self._state)
         tmp = path.with_suffix(".tmp")
+        attempt = self._last_step[2] if self._last_step is not None else 0
         tmp.write_bytes(msgpack.packb({"run": self._run_id, "state": self._state, "data": sub.save_state(),
-                                       "reply": reply}, use_bin_type=True))
+                                       "reply": reply, "attempt": attempt}, use_bin_type=True))
         os.replace(tmp, path)
         old = self._checkpoint_path(self._run_id, self._state - 3)
         old.unlink(missing_ok=True)
@@ -288,7 +317,9 @@ class SubsystemService:
         saved = msgpack.unpackb(path.read_bytes(), raw=False)
         sub.restore_state(saved["data"])
         self._state = req.state
-        self._last_step = (req.run_id, req.state - 1, saved["reply"]) if saved.get("reply") else None
+        self._before = None
+        self._last_step = (req.run_id, req.state - 1, saved.get("attempt", 0), saved["reply"]) \
+            if saved.get("reply") else None
         return encode(RestoreReply(run_id=req.run_id, subsystem=self.name, state=self._state,
                                    derivatives=self._derivatives()))
 

@@ -18,6 +18,11 @@ discretization error of the coupled scheme, not a start-up transient.
 The co-simulation is the paper's system file (``fig9b.toml``: lambda = 0.5, n = 20, eps0 = 1) with
 ``--set`` style overrides for fct, the integrator of both subsystems, dt and z(0), and exact z-queries
 (the reference form of the coordinator's iteration, ``coordinator.zquery = "exact"``).
+
+The second table compares the coupling forms (``coordinator.coupling``: hold, extrapolate, iterate) with
+the same integrator applied monolithically to the index-reduced system (full knowledge, same dt): how far
+each form is from what the subsystems' integrators could give, its observed order, and its passes per step.
+``python examples/paper/accuracy.py --coupling`` prints only that table.
 """
 
 from __future__ import annotations
@@ -112,6 +117,21 @@ def monolithic_euler(fct: str, dt: float, t_end: float = T_END) -> dict[str, np.
     return {k: np.array(v) for k, v in out.items()}
 
 
+def monolithic(fct: str, method: str, dt: float, t_end: float = T_END) -> dict[str, np.ndarray]:
+    """``method`` (euler, heun or rk4 of cosim_bus.integrators) on the index-reduced x' = f(x, z(x)), with
+    full knowledge: A.y and B.y on its grid. What the subsystems' integrator could give without coupling."""
+    from cosim_bus.integrators import get_integrator
+
+    step = get_integrator(method)
+    x = np.array([*XA0, *XB0])
+    out: dict[str, list[float]] = {"A.y": [x[0]], "B.y": [x[3]]}
+    for k in range(round(t_end / dt)):
+        x = step(lambda t, v: rhs(t, v, fct), k * dt, x, dt)
+        out["A.y"].append(x[0])
+        out["B.y"].append(x[3])
+    return {k: np.array(v) for k, v in out.items()}
+
+
 def reference_on_grid(sol: Any, t: np.ndarray, fct: str) -> dict[str, np.ndarray]:
     """A.y, B.y, z and g of the reference at the times t."""
     x = sol.sol(t)
@@ -136,13 +156,14 @@ def overrides(fct: str, dt: float, integrator: str, z0: float, t_end: float = T_
     ]
 
 
-def cosimulate(fct: str, dt: float, integrator: str, z0: float, out_dir: Path) -> dict[str, Any]:
-    """Run the co-simulation in memory; return its summary and columns."""
+def cosimulate(fct: str, dt: float, integrator: str, z0: float, out_dir: Path,
+               coupling: Sequence[str] = ()) -> dict[str, Any]:
+    """Run the co-simulation in memory (``coupling``: more ``--set`` strings); return its summary and columns."""
     from cosim_bus.config import load_system
     from cosim_bus.runtime.local import run_memory
     from cosim_bus.runtime.results import read_results
 
-    system = load_system(BASE_CASE, overrides(fct, dt, integrator, z0))
+    system = load_system(BASE_CASE, [*overrides(fct, dt, integrator, z0), *coupling])
     summary = run_memory(system, out_dir)
     header, rows = read_results(out_dir / "results.csv")
     data = np.array(rows, dtype=float).reshape(-1, len(header))
@@ -235,8 +256,131 @@ def markdown(table: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+#: (integrator, coupling form, coupling order) of the coupling table
+FORMS: tuple[tuple[str, str, int], ...] = (
+    ("euler", "hold", 0), ("euler", "iterate", 1),
+    ("heun", "hold", 0), ("heun", "extrapolate", 1), ("heun", "iterate", 1),
+    ("rk4", "hold", 0), ("rk4", "extrapolate", 1), ("rk4", "extrapolate", 2), ("rk4", "iterate", 1),
+    ("rk4", "iterate", 2), ("rk4", "iterate", 3),
+)
+COUPLING_DTS = (0.1, 0.05, 0.025)
+
+
+def coupling_table(fct: str = "atan", dts: Sequence[float] = COUPLING_DTS,
+                   forms: Sequence[tuple[str, str, int]] = FORMS, work_dir: Path | None = None) -> dict[str, Any]:
+    """Max |A.y - reference| per coupling form, integrator and dt, beside the same integrator applied
+    monolithically (full knowledge, same dt); observed orders between consecutive dts; passes per step."""
+    x0 = np.array([*XA0, *XB0])
+    z0 = algebraic_z(x0, fct)
+    sol = reference(fct)
+    mono: dict[tuple[str, float], float] = {}
+    rows: list[dict[str, Any]] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        base = Path(work_dir) if work_dir is not None else Path(tmp)
+        for integ, form, order in forms:
+            for dt in dts:
+                if (integ, dt) not in mono:
+                    m = monolithic(fct, integ, dt)
+                    t = np.arange(len(m["A.y"])) * dt
+                    mono[integ, dt] = float(np.max(np.abs(m["A.y"] - reference_on_grid(sol, t, fct)["A.y"])))
+                sets = [f"coordinator.coupling={form}"] + ([f"coordinator.coupling_order={order}"] if order else [])
+                run = cosimulate(fct, dt, integ, z0, base / f"{integ}_{form}{order}_{dt:g}", sets)
+                ref = reference_on_grid(sol, run["t"], fct)
+                s = run["summary"]
+                err = float(np.max(np.abs(run["A.y"] - ref["A.y"])))
+                rows.append({"integrator": integ, "coupling": form, "order": order, "dt": dt, "status": s.status,
+                             "err_Ay": err, "monolithic_err_Ay": mono[integ, dt],
+                             "ratio": err / mono[integ, dt], "passes_per_step": s.coupling_passes_per_step,
+                             "unconverged_steps": s.coupling_unconverged_steps,
+                             "round_trips_per_step": s.round_trips_per_step})
+    for r in rows:
+        finer = [x for x in rows if (x["integrator"], x["coupling"], x["order"]) == (r["integrator"], r["coupling"],
+                                                                                     r["order"]) and x["dt"] < r["dt"]]
+        if finer:
+            f = max(finer, key=lambda x: x["dt"])
+            r["observed_order"] = math.log(r["err_Ay"] / f["err_Ay"]) / math.log(r["dt"] / f["dt"])
+    return {"setup": {"fct": fct, "t_end": T_END, "lambda": LAMBDA, "n": N_ITER, "eps0": EPS0, "zquery": "exact",
+                      "z0": z0, "monolithic": "the same integrator on the index-reduced system, same dt"},
+            "rows": rows}
+
+
+def coupling_markdown(table: dict[str, Any]) -> str:
+    """The coupling table as markdown, one row per form and integrator, the dts side by side."""
+    dts = sorted({r["dt"] for r in table["rows"]}, reverse=True)
+    head = "| integrator | coupling | " + " | ".join(f"err dt={dt:g} (x mono)" for dt in dts) + \
+        " | order | passes/step |"
+    lines = [head, "|---|---|" + "---|" * len(dts) + "---|---|"]
+    keys = list(dict.fromkeys((r["integrator"], r["coupling"], r["order"]) for r in table["rows"]))
+    for integ, form, order in keys:
+        sel = sorted((r for r in table["rows"] if (r["integrator"], r["coupling"], r["order"]) == (integ, form, order)),
+                     key=lambda r: -r["dt"])
+        cells = [f"{r['err_Ay']:.2e} ({r['ratio']:.3g})" + ("" if r["status"] == "completed" else f" {r['status']}")
+                 for r in sel]
+        orders = [r["observed_order"] for r in sel if "observed_order" in r]
+        passes = [r["passes_per_step"] for r in sel]
+        name = form if form == "hold" else f"{form} {order}"
+        lines.append(f"| {integ} | {name} | " + " | ".join(cells) +
+                     f" | {min(orders):.2f}-{max(orders):.2f} | {min(passes):.2f}-{max(passes):.2f} |")
+    mono = sorted({(r["integrator"], r["dt"], r["monolithic_err_Ay"]) for r in table["rows"]})
+    lines.append("")
+    lines.append("monolithic (same integrator, full knowledge): " + "; ".join(
+        f"{i} dt={dt:g}: {e:.2e}" for i, dt, e in mono))
+    return "\n".join(lines)
+
+
+#: The stability sweep: the paper's cases, integrators and lambdas of docs/algorithm.md, section 7
+STABILITY_CASES = ("fig6c", "fig9b")
+STABILITY_LAMBDAS = (0.5, 0.3, 0.2, 0.15, 0.1, 0.07, 0.05)
+
+
+def stability_table(integrators: Sequence[str] = ("heun", "rk4"), orders: Sequence[int] = (0, 1, 2),
+                    lambdas: Sequence[float] = STABILITY_LAMBDAS, t_end: float = 20.0) -> list[dict[str, Any]]:
+    """Outcome of hold (order 0) and extrapolate (orders >= 1) on the paper's cases from their own
+    (inconsistent) starts, per lambda at dt = 0.1: C converged, c completed without converging, d diverged."""
+    from cosim_bus.config import load_system
+    from cosim_bus.runtime.local import run_memory
+
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for integ in integrators:
+            for order in orders:
+                cells = []
+                for lam in lambdas:
+                    outcome = ""
+                    for case in STABILITY_CASES:
+                        sets = [f"coordinator.lambda={lam!r}", f"run.t_end={t_end!r}",
+                                f"subsystem.A.parameters.integrator={integ}",
+                                f"subsystem.B.parameters.integrator={integ}"]
+                        sets += ["coordinator.coupling=extrapolate", f"coordinator.coupling_order={order}"] \
+                            if order else []
+                        s = run_memory(load_system(HERE / f"{case}.toml", sets), Path(tmp) / f"{case}_{integ}")
+                        outcome += "C" if s.converged else ("c" if s.status == "completed" else "d")
+                    cells.append(" ".join(outcome))
+                rows.append({"integrator": integ, "coupling": "hold" if not order else f"extrapolate {order}",
+                             "outcomes": dict(zip((f"{lam:g}" for lam in lambdas), cells))})
+    return rows
+
+
+def stability_markdown(rows: list[dict[str, Any]]) -> str:
+    lams = list(rows[0]["outcomes"])
+    lines = ["| integrator | coupling | " + " | ".join(f"lambda = {x}" for x in lams) + " |",
+             "|---|---|" + "---|" * len(lams)]
+    for r in rows:
+        lines.append(f"| {r['integrator']} | {r['coupling']} | " + " | ".join(r["outcomes"].values()) + " |")
+    return "\n".join(lines)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    args = list(argv or [])
+    if "--stability" in args:
+        print(stability_markdown(stability_table()))
+        return 0
+    coupling = coupling_table()
+    if "--coupling" in args:
+        print(coupling_markdown(coupling))
+        return 0
     table = accuracy_table()
+    table["coupling"] = coupling
     JSON_PATH.write_text(json.dumps(table, indent=2) + "\n", encoding="utf-8")
     print(markdown(table))
     for fct, ref in table["reference"].items():
@@ -244,6 +388,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                           if k.startswith("euler_identity_dt"))
         print(f"\n{fct}: z(0) = {ref['z0']:.12g}; reference max|g| on the grids {ref['max_abs_g']:.1e}; "
               f"Euler co-simulation vs monolithic explicit Euler, max difference {ident}")
+    print("\nCoupling forms (fct = atan, max err of A.y; in brackets: times the monolithic error):\n")
+    print(coupling_markdown(coupling))
     print(f"\nwritten: {JSON_PATH}")
     return 0
 

@@ -14,9 +14,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "services"))
 
 from paper_a import SubsystemA
 
+from cosim_bus import Subsystem
+
 
 class SlowA(SubsystemA):
-    """SubsystemA whose every step takes at least ``delay`` seconds."""
+    """SubsystemA whose every step takes at least ``delay`` seconds; it keeps no checkpoints."""
+
+    save_state = Subsystem.save_state
+    restore_state = Subsystem.restore_state
 
     def __init__(self, delay: float = 0.01, **parameters: Any) -> None:
         super().__init__(**parameters)

@@ -15,6 +15,7 @@ import time
 import numpy as np
 import pytest
 
+from cosim_bus import PROTOCOL_VERSION
 from cosim_bus.runtime.results import read_results
 
 from .conftest import COSIM, ROOT, Processes, cosim, free_port
@@ -134,7 +135,7 @@ def test_protocol_mismatch_is_named(procs: Processes, router, tmp_path):
     proc = cosim("coordinate", "examples/paper/fig6a.toml", "--connect", router, "--run", "pv",
                  "--out", str(tmp_path / "out"), "--wait", "10")
     assert proc.returncode == 2, proc.stdout + proc.stderr
-    assert "subsystem.B: speaks protocol 99, the coordinator 1" in proc.stderr
+    assert f"subsystem.B: speaks protocol 99, the coordinator {PROTOCOL_VERSION}" in proc.stderr
 
 
 def test_service_survives_malformed_messages(procs: Processes, router):

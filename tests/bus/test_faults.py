@@ -181,7 +181,8 @@ def test_run_says_how_a_service_process_ended(tmp_path):
 
 def test_run_says_a_service_process_was_killed(tmp_path):
     out = tmp_path / "out"
-    proc = subprocess.Popen([*COSIM, "run", SYSTEM, "--out", str(out), "--no-plots",
+    # --resume-wait 0: B could be brought back from its checkpoints; here the run is to fail
+    proc = subprocess.Popen([*COSIM, "run", SYSTEM, "--out", str(out), "--no-plots", "--resume-wait", "0",
                              "--set", f"subsystem.A.source=../../{SLOW_A}", "--set", "run.t_end=40",
                              "--set", "subsystem.A.parameters.delay=0.01"],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from cosim_bus import Inputs
 from cosim_bus.fmi import FMU, read_model_description
 from cosim_bus.runtime.loader import load_class
 from cosim_bus.runtime.results import read_results
@@ -65,7 +66,7 @@ def test_the_fmu_meets_the_subsystem_contract(fmu_path):
     assert sub.derivatives() == {"y": [0.5, -0.25]}  # a z-query leaves the state alone
     ref = SubsystemA(fct="tan", x0=(0.5, -0.25, 2.0), integrator="euler")
     for k in range(20):
-        u = {"u": 0.1 * math.sin(k)}
+        u = Inputs({"u": 0.1 * math.sin(k)}, 0.1 * k)  # held over the step
         sub.step(0.1 * k, 0.1, u)
         ref.step(0.1 * k, 0.1, u)
         assert sub.derivatives() == ref.derivatives()  # the same Euler steps, bit for bit

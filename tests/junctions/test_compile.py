@@ -1,4 +1,4 @@
-"""What junctions compile into (ALGORITHM.md §5): boundary variables, constraint rows with their index,
+"""What junctions compile into (docs/algorithm.md §5): boundary variables, constraint rows with their index,
 and ordinary links, for every causal case, first in the pure kernel, then through the handshake.
 
     no conflict          scalar conflict            vector conflict

@@ -1,4 +1,4 @@
-"""The control law (ALGORITHM.md §4): saturation, Newton direction, and the n fast iterations.
+"""The control law (docs/algorithm.md §4): saturation, Newton direction, and the n fast iterations.
 
 Linear oracles (s affine in z) have closed-form answers: with a large eps0 one Newton step lands on
 s = 0; with a small eps0 every step is saturated along the same direction, so after n steps

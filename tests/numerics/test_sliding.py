@@ -1,4 +1,4 @@
-"""Constraints, DAE index and the sliding variable (ALGORITHM.md §2-3), checked against hand-worked values.
+"""Constraints, DAE index and the sliding variable (docs/algorithm.md §2-3), checked against hand-worked values.
 
 The derivative vector ``d`` stacks y_j, y_j', ..., y_j^(q_j-1) output by output; ``T`` holds the top
 derivatives y_j^(q_j). The maps must reproduce s = sum_k C(r-1, k) lambda^k g^(k) exactly.
@@ -153,7 +153,7 @@ def test_output_of_order_zero_is_a_top_value_in_g():
 
 
 def test_undriven_outputs_do_not_set_the_index():
-    """Only outputs of subsystems that take a boundary input set the index (ALGORITHM.md §2)."""
+    """Only outputs of subsystems that take a boundary input set the index (docs/algorithm.md §2)."""
     # driven q = 2 and an undriven q = 1: the index is 3, not 2, so the q = 1 output cannot be served
     with pytest.raises(ValueError, match="of index 3 uses output 1 of order 1 < 2"):
         build_constraint_maps(b0=[0.0], B=[[1.0, 1.0]], C=[[0.0]], orders=[2, 1], driven=[True, False],

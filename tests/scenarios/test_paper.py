@@ -82,7 +82,7 @@ def test_fig6c_multirate_fixes_small_lambda(tmp_path):
 
 # -- Fig. 9: fct = atan, z0 = 10 ----------------------------------------------------------------------
 def test_fig9a_large_eps0_single_rate_converges_here(tmp_path):
-    # The paper reports divergence for this case; under ALGORITHM.md's reconstruction it converges.
+    # The paper reports divergence for this case; under docs/algorithm.md's reconstruction it converges.
     summary, cols = _run("fig9a", tmp_path)
     _completed(summary, cols)
     assert summary.converged

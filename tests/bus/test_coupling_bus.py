@@ -1,0 +1,40 @@
+"""The coupling forms over a real Zenoh bus give the memory transport's results.
+
+    coordinator (router) ── tcp/127.0.0.1:PORT ──┬── cosim serve paper_a.py:SubsystemA --name A
+                                                  └── cosim serve paper_b.py:SubsystemB --name B
+
+Iterate repeats each step from checkpoints the services keep in their own memory: the repeats, the
+polynomial inputs and the passes cross the bus as they do in memory.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from .test_e2e import results, run_case
+
+RK4 = ("--set", "subsystem.A.parameters.integrator=rk4", "--set", "subsystem.B.parameters.integrator=rk4",
+       "--set", "subsystem.A.parameters.fct=atan")
+
+
+@pytest.mark.parametrize(("coupling", "zquery"), [("iterate", "exact"), ("extrapolate", "window"),
+                                                  ("iterate", "window")])
+def test_zenoh_equals_memory(coupling, zquery, tmp_path):
+    args = (*RK4, "--set", f"coordinator.coupling={coupling}", "--set", "coordinator.coupling_order=2",
+            "--set", f"coordinator.zquery={zquery}", "--set", "run.t_end=3")
+    run_case("fig6a", tmp_path / "mem", "--transport", "memory", *args)
+    proc = run_case("fig6a", tmp_path / "bus", *args)
+    assert f"coupling {coupling} (order 2)" in proc.stdout and "passes per step" in proc.stdout
+    _, a = results(tmp_path / "mem")
+    _, b = results(tmp_path / "bus")
+    assert a.shape == b.shape == (31, 7)
+    np.testing.assert_allclose(b, a, rtol=0, atol=1e-12, equal_nan=True)
+    mem = json.loads((tmp_path / "mem" / "summary.json").read_text())
+    bus = json.loads((tmp_path / "bus" / "summary.json").read_text())
+    assert bus["transport"] == "zenoh" and bus["status"] == "completed"
+    assert bus["coupling_passes_per_step"] == mem["coupling_passes_per_step"]
+    if coupling == "iterate":
+        assert bus["coupling_passes_per_step"] > 1.5

@@ -1,0 +1,141 @@
+"""The coupling forms on the paper's example in memory: hold is today's scheme, extrapolate and iterate
+raise the order of the coupled scheme, and what a subsystem cannot serve is refused before step 0.
+
+    coordinator ── memory ──┬── A (services/paper_a.py, or a variant of tests/scenarios/coupled.py)
+                            └── B (services/paper_b.py)
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cosim_bus.errors import ConfigError
+from cosim_bus.runtime.local import memory_coordinator, run_memory
+from cosim_bus.runtime.results import read_results
+
+from ..conftest import PAPER, ROOT, load_script, paper_system
+
+acc = load_script(PAPER / "accuracy.py", "paper_accuracy_coupling")
+VARIANTS = (Path(__file__).resolve().parent / "coupled.py").as_posix()
+
+
+def columns(out: Path) -> dict[str, np.ndarray]:
+    header, rows = read_results(out / "results.csv")
+    data = np.array(rows, dtype=float).reshape(-1, len(header))
+    return {h: data[:, i] for i, h in enumerate(header)}
+
+
+@pytest.fixture(scope="module")
+def reference():
+    return acc.reference("atan")
+
+
+def error(reference, tmp_path, dt, integrator, *coupling):
+    """max |A.y - reference| of the accuracy case (atan, consistent z0, exact z-queries) and its summary."""
+    z0 = acc.algebraic_z(np.array([*acc.XA0, *acc.XB0]), "atan")
+    out = tmp_path / f"{integrator}_{dt:g}_{'_'.join(coupling)}"
+    system = paper_system("fig9b", *acc.overrides("atan", dt, integrator, z0), *coupling)
+    summary = run_memory(system, out)
+    c = columns(out)
+    ref = acc.reference_on_grid(reference, c["t"], "atan")
+    return float(np.max(np.abs(c["A.y"] - ref["A.y"]))), summary
+
+
+def test_hold_is_the_default_and_the_summary_says_so(tmp_path):
+    s = run_memory(paper_system("fig6a"), tmp_path)
+    assert (s.coupling, s.coupling_order, s.coupling_passes_per_step) == ("hold", 0, 1.0)
+    saved = json.loads((tmp_path / "summary.json").read_text())
+    assert saved["coupling"] == "hold" and saved["coupling_passes_per_step"] == 1.0
+
+
+def test_extrapolation_makes_heun_second_order_in_one_pass(reference, tmp_path):
+    held = [error(reference, tmp_path, dt, "heun")[0] for dt in (0.1, 0.05)]
+    lin = [error(reference, tmp_path, dt, "heun", "coordinator.coupling=extrapolate") for dt in (0.1, 0.05)]
+    assert math.log2(held[0] / held[1]) < 1.4  # held: first order
+    assert math.log2(lin[0][0] / lin[1][0]) > 1.8
+    assert lin[1][0] < held[1] / 2
+    for _, s in lin:
+        assert s.status == "completed" and s.coupling == "extrapolate" and s.coupling_order == 1
+        assert s.coupling_passes_per_step == 1.0
+
+
+def test_iteration_makes_rk4_third_order_in_a_few_passes(reference, tmp_path):
+    runs = [error(reference, tmp_path, dt, "rk4", "coordinator.coupling=iterate", "coordinator.coupling_order=2")
+            for dt in (0.1, 0.05)]
+    held = error(reference, tmp_path, 0.05, "rk4")[0]
+    assert math.log2(runs[0][0] / runs[1][0]) > 2.7
+    assert runs[1][0] < held / 100
+    for _, s in runs:
+        assert s.status == "completed" and s.coupling_unconverged_steps == 0
+        assert 2.0 < s.coupling_passes_per_step < 4.5
+        assert s.coupling_max_defect < 1e-6  # every kept pass settled: its z at t_(k+1) is the one found
+
+
+def test_with_euler_the_polynomial_changes_nothing_but_the_passes(tmp_path):
+    # explicit Euler reads its inputs at t_k only: extrapolating z over the step gives the held results
+    held = run_memory(paper_system("fig9b"), tmp_path / "hold")
+    extra = run_memory(paper_system("fig9b", "coordinator.coupling=extrapolate"), tmp_path / "extra")
+    assert held.status == extra.status == "completed"
+    np.testing.assert_array_equal(columns(tmp_path / "hold")["A.y"], columns(tmp_path / "extra")["A.y"])
+
+
+def variant(cls: str, *more: str):
+    return paper_system("fig9b", f"subsystem.A.source={VARIANTS}:{cls}", *more)
+
+
+def test_a_subsystem_that_holds_its_inputs_is_refused_by_extrapolate():
+    co = memory_coordinator(variant("HeldA", "coordinator.coupling=extrapolate"))
+    with pytest.raises(ConfigError) as err:
+        co.handshake()
+    (problem,) = err.value.problems
+    assert problem.startswith("subsystem.A: ") and "input_order" in problem and 'coupling = "hold"' in problem
+
+
+def test_an_order_above_what_a_subsystem_uses_is_refused_naming_the_order_it_uses(tmp_path):
+    co = memory_coordinator(paper_system("fig9b", "coordinator.coupling=extrapolate", "coordinator.coupling_order=4",
+                                         f"subsystem.B.source={VARIANTS}:HeldA"))
+    with pytest.raises(ConfigError, match=r"subsystem\.B: .*holds its inputs"):
+        co.handshake()
+
+
+def test_a_subsystem_without_checkpoints_is_refused_by_iterate():
+    co = memory_coordinator(variant("NoCheckpointA", "coordinator.coupling=iterate"))
+    with pytest.raises(ConfigError) as err:
+        co.handshake()
+    (problem,) = err.value.problems
+    assert problem.startswith("subsystem.A: ") and "save_state" in problem and "extrapolate" in problem
+    # the same subsystem is fine where no step is repeated
+    memory_coordinator(variant("NoCheckpointA", "coordinator.coupling=extrapolate")).handshake()
+
+
+def test_a_pass_that_fails_names_the_step_and_the_pass_and_keeps_the_completed_steps(tmp_path):
+    s = run_memory(variant("RefusesRepeatsA", "coordinator.coupling=iterate", "subsystem.A.parameters.integrator=rk4",
+                           "subsystem.B.parameters.integrator=rk4"), tmp_path)
+    assert s.status == "failed" and s.failed_step == 3 and s.subsystem == "A"
+    assert "failed at step 3, pass 2 (t = 0.3 s)" in s.message and "cannot repeat the step from t = 0.3" in s.message
+    assert len(columns(tmp_path)["t"]) == 4  # t = 0 and the three completed steps
+
+
+def test_an_unstable_extrapolation_says_why(tmp_path):
+    s = run_memory(paper_system("fig6c", "coordinator.coupling=extrapolate", "subsystem.A.parameters.integrator=heun",
+                                "subsystem.B.parameters.integrator=heun"), tmp_path)
+    assert s.status == "diverged"
+    assert "lambda >= 2 dt" in s.message and "lambda / dt = 1" in s.message and "coupling = \"iterate\"" in s.message
+    assert "connection defect" in s.message
+
+
+def test_the_console_warns_before_an_extrapolation_outside_the_stable_region(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "cosim_bus.cli", "run", "examples/paper/fig6c.toml", "--transport",
+                           "memory", "--out", str(tmp_path), "--no-plots", "--set", "coordinator.coupling=extrapolate",
+                           "--set", "run.t_end=0.5"], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "coupling extrapolate (order 1)" in proc.stdout
+    assert "warning: coupling = \"extrapolate\"" in proc.stdout and "lambda >= 2 dt" in proc.stdout
+    assert "passes per step" in proc.stdout
