@@ -512,7 +512,13 @@ class _Stats:
 
 @dataclass(slots=True)
 class _Window:
-    """A subsystem's y^(q) over z in center +- half (its boundary columns), as Chebyshev coefficients."""
+    """A subsystem's y^(q) over z in center +- half (its boundary columns), as Chebyshev coefficients.
+
+    For a subsystem whose inputs also take linked outputs (ordinary links), the window's further axes are
+    those outputs (their values at the new state, not known when the step was sent): ``center`` and
+    ``half`` then hold the z columns followed by the linked outputs. A window fitted once they are known
+    has no such axes and holds for those values only (``fixed_y``).
+    """
 
     coeffs: FloatArray  # (n_out, d + 1, ...)
     center: FloatArray
@@ -521,6 +527,7 @@ class _Window:
     series: tuple[list[float], ...] = ()
     c0: float = 0.0
     h0: float = 1.0
+    fixed_y: FloatArray | None = None  # the linked outputs a window without their axes holds for
 
 
 @dataclass(slots=True)
@@ -531,6 +538,8 @@ class _Sent:
     h: FloatArray  # the finite-difference steps at the fast loop's start
     w: FloatArray  # the window half-widths at the fast loop's start
     handle: Any  # None: not sent yet (a transport without send/collect)
+    yc: FloatArray  # the outputs the windows of linked subsystems are centered on (predicted y_(k+1))
+    wy: FloatArray  # the windows' half-widths along those outputs
     ps: Pass  # the pass (its coupling polynomial)
     start: FloatArray  # where the fast loop starts: z_k, or the coupling's value at t_(k+1)
     kept: dict[str, Any]  # replies of the previous pass, for the subsystems not stepped again
@@ -570,15 +579,22 @@ class _Loop:
         self.window_mode = settings.zquery == "window"
         self.window_tol, self.window_samples = settings.window_tol, settings.window_max_samples
         self.window_growth = settings.window_growth
-        self.windowed = [sp for sp in self.queried if self.window_mode and not np.any(sp.Gy)
-                         and 1 <= len(sp.fd_columns) <= 8]
+        # inputs linked to outputs of order >= 1 (which do not depend on z at the new state) get axes for them
+        self.ycols = {sp.name: np.flatnonzero(np.any(sp.Gy != 0, axis=0)) for sp in plan.subsystems}
+        self.windowed = [sp for sp in self.queried if self.window_mode
+                         and 1 <= len(sp.fd_columns) + len(self.ycols[sp.name]) <= 8
+                         and bool(np.all(plan.orders[self.ycols[sp.name]] >= 1))]
+        self.linked_windows = any(len(self.ycols[sp.name]) for sp in self.windowed)
+        self.recent_dy: list[FloatArray] = []  # |y_(k+1) - its prediction| of the last steps
+        self.y_pred: FloatArray | None = None
         # fixed for the run: who gets a window, and who evaluates y^(q) at z_k in its step reply
         self.windowed_names = {sp.name for sp in self.windowed}
         self.early_names = {sp.name for sp in self.queried if not np.any(sp.Gy) and sp.name not in self.windowed_names}
         self.windows: dict[str, _Window] = {}
         self.degree: dict[str, int] = {}  # where each subsystem's next window fit starts
         # one boundary variable and every queried subsystem windowed: the fast loop runs on Python floats
-        self.scalar = len(plan.boundary) == 1 and bool(self.windowed) and len(self.windowed) == len(self.queried)
+        self.scalar = len(plan.boundary) == 1 and bool(self.windowed) and len(self.windowed) == len(self.queried) \
+            and not self.linked_windows
         self.sz = float(self.maps.Sz[0, 0]) if self.scalar else 0.0
         self.scalar_terms = [(sp, self.maps.St[0, sp.out_slice].tolist()) for sp in self.windowed] \
             if self.scalar else []
@@ -706,15 +722,15 @@ class _Loop:
         requests = {sp.name: pack(TopRequest, run_id=self.co.run_id, state=self.state,
                                   points=self._stencil(sp, z, y, jacobian, h), jacobian=jacobian and sp.analytic,
                                   window=self._window_spec(sp, self._inputs(sp, z, y), w)
-                                  if sp.name in windowed else None)
+                                  if sp.name in windowed and len(sp.fd_columns) else None)
                     for sp in targets}
         replies = self.co._exchange("top", requests, self.state)
         for sp in targets:
             rep: TopReply = replies[sp.name]
             self._absorb(sp, rep.top, rep.jacobian, jacobian, h, dTdz, self.state)
-            if sp.name in windowed:
+            if sp.name in windowed and len(sp.fd_columns):
                 assert w is not None
-                self._take_window(sp, rep.window, z, w, self.state)
+                self._take_window(sp, rep.window, z, w, self.state, fixed_y=y)  # y is known by now
         return dTdz
 
     # window form ------------------------------------------------------------------------------------
@@ -728,17 +744,42 @@ class _Loop:
             w = np.minimum(reach, np.maximum(self.window_growth * moved, floor))
         return np.minimum(w, self.cap) if self.narrowed else w
 
-    def _window_spec(self, sp: SubsystemPlan, u: FloatArray, w: FloatArray) -> dict[str, Any]:
-        """The fields of a :class:`WindowSpec` around inputs ``u`` with half-widths ``w`` (for ``pack``)."""
+    def _predicted_outputs(self, attempt: int) -> FloatArray:
+        """y_(k+1) as predicted when step k is sent: y_k + dt y'_k (on a repeated pass, the last pass's y)."""
+        if attempt > 0:
+            return self.y.copy()
+        rate = np.where(self.plan.orders >= 2, self.d[np.minimum(self.y_from_d + 1, max(len(self.d) - 1, 0))],
+                        self.T) if self.d.size else self.T
+        return self.y + self.dt * np.where(self.plan.orders >= 1, rate, 0.0)
+
+    def _y_halfwidths(self, y: FloatArray) -> FloatArray:
+        """Half-width of the windows along each linked output: a few times the recent prediction errors."""
+        floor = 1e-6 * np.maximum(1.0, np.abs(y))
+        if not self.recent_dy:
+            return np.maximum(self.dt * np.abs(y - self.y), floor)  # the predicted change itself
+        return np.maximum(self.window_growth * functools.reduce(np.maximum, self.recent_dy), floor)
+
+    def _window_spec(self, sp: SubsystemPlan, u: FloatArray, w: FloatArray, wy: FloatArray | None = None
+                     ) -> dict[str, Any]:
+        """The fields of a :class:`WindowSpec` around inputs ``u`` with half-widths ``w`` (for ``pack``), and
+        ``wy`` along the linked outputs of ``sp`` (when they are not known yet)."""
         axes = [(sp.Gz[:, col] * w[col]).tolist() for col in sp.fd_columns]
+        if wy is not None:
+            axes += [(sp.Gy[:, j] * wy[j]).tolist() for j in self.ycols[sp.name]]
         return {"center": u.tolist(), "axes": axes, "tol": self.window_tol, "max_samples": self.window_samples,
                 "degree": self.degree.get(sp.name, chebyshev.START_DEGREE)}
 
     def _take_window(self, sp: SubsystemPlan, fit: WindowFit | None, z: FloatArray, w: FloatArray,
-                     step: int) -> bool:
-        """Keep a converged window of subsystem ``sp``; False when it must be queried exactly instead."""
+                     step: int, yc: FloatArray | None = None, wy: FloatArray | None = None,
+                     fixed_y: FloatArray | None = None) -> bool:
+        """Keep a converged window of subsystem ``sp``; False when it must be queried exactly instead.
+
+        ``yc`` and ``wy``: the window also spans the linked outputs of ``sp`` (centers, half-widths);
+        ``fixed_y``: it holds for these values of them only."""
         self.windows.pop(sp.name, None)
         cols = self.cols[sp.name]
+        ycols = self.ycols[sp.name]
+        spans_y = yc is not None and wy is not None and len(ycols) > 0
         if fit is None or not fit.converged:
             # too wide for the sample budget (or a pole inside): narrower windows from now on
             self.cap[cols] = np.minimum(self.cap[cols], w[cols] / 2)
@@ -747,7 +788,7 @@ class _Loop:
         if self.narrowed:  # a converged fit: let the windows widen again, up to the reachable n * eps0
             self.cap[cols] = np.minimum(self.n * self.eps0, 2.0 * self.cap[cols])
             self.narrowed = bool((self.cap < self.n * self.eps0).any())
-        shape = (len(sp.outputs), *((fit.degree + 1,) * len(cols)))
+        shape = (len(sp.outputs), *((fit.degree + 1,) * (len(cols) + (len(ycols) if spans_y else 0))))
         values = fit.coefficients
         if len(values) != math.prod(shape):
             raise SubsystemError(f"subsystem {sp.name} returned {len(values)} window coefficients, expected "
@@ -757,11 +798,17 @@ class _Loop:
             self._check_finite(coeffs, sp, "the window series of y^(q)", step)
         coeffs = coeffs.reshape(shape)
         self.degree[sp.name] = chebyshev.next_start_degree(coeffs, self.window_tol)
-        if len(cols) == 1:
+        if spans_y:
+            assert yc is not None and wy is not None
+            self.windows[sp.name] = _Window(coeffs, np.concatenate([z[cols], yc[ycols]]),
+                                            np.concatenate([w[cols], wy[ycols]]))
+        elif len(cols) == 1 and not len(ycols):
             self.windows[sp.name] = _Window(coeffs, z[cols], w[cols], tuple(coeffs.tolist()), float(z[cols[0]]),
                                             float(w[cols[0]]))
         else:
-            self.windows[sp.name] = _Window(coeffs, z[cols], w[cols])
+            self.windows[sp.name] = _Window(coeffs, z[cols], w[cols],
+                                            fixed_y=fixed_y[ycols].copy() if fixed_y is not None and len(ycols)
+                                            else None)
         return True
 
     def _scalar_s(self, zeta: float, s_free: float) -> tuple[float, float] | None:
@@ -805,13 +852,19 @@ class _Loop:
             dTdz[sl, 0] = slopes
         return dTdz
 
-    def _from_window(self, sp: SubsystemPlan, z: FloatArray, dTdz: FloatArray | None) -> bool:
-        """T (and dT/dz) of ``sp`` at z from its window; False if z lies outside it."""
+    def _from_window(self, sp: SubsystemPlan, z: FloatArray, dTdz: FloatArray | None, y: FloatArray) -> bool:
+        """T (and dT/dz) of ``sp`` at z (and the linked outputs y) from its window; False if they lie outside it."""
         win = self.windows.get(sp.name)
         if win is None:
             return False
         cols = self.cols[sp.name]
-        theta = (z[cols] - win.center) / win.half
+        ycols = self.ycols[sp.name]
+        if len(ycols) and win.fixed_y is None:
+            theta = (np.concatenate([z[cols], y[ycols]]) - win.center) / win.half
+        else:
+            if win.fixed_y is not None and not np.array_equal(win.fixed_y, y[ycols]):
+                return False
+            theta = (z[cols] - win.center) / win.half
         if float(np.abs(theta).max()) > 1.0 + 1e-12:
             return False
         value, grad = chebyshev.evaluate(win.coeffs, theta)
@@ -821,14 +874,14 @@ class _Loop:
             # that a singular J is seen as such and not inverted as noise
             grad[np.abs(grad) <= _GRAD_NOISE * np.maximum(1.0, np.abs(value))[:, None]] = 0.0
             block = np.zeros((len(sp.outputs), len(z)))
-            block[:, cols] = grad / win.half
+            block[:, cols] = grad[:, : len(cols)] / win.half[: len(cols)]
             dTdz[sp.out_slice] = block
         return True
 
     def _values_at(self, z: FloatArray, jacobian: bool, y: FloatArray) -> FloatArray | None:
         """T (and dT/dz) at z: from windows where z lies inside them, one exact round trip for the rest."""
         dTdz = np.zeros((len(self.T), len(z))) if jacobian else None
-        exact = [sp for sp in self.queried if not self._from_window(sp, z, dTdz)]
+        exact = [sp for sp in self.queried if not self._from_window(sp, z, dTdz, y)]
         if exact:
             if self.windows:
                 self.fallbacks += 1
@@ -859,6 +912,11 @@ class _Loop:
         start = z if ps.start is None else ps.start
         h = fd_steps(start, self.fd) if early else start  # (placeholders: no stencil is asked for ...)
         w = self._halfwidths(start) if windowed else start  # (... or no window)
+        if self.linked_windows:  # windows over linked outputs: around their predicted values at the new state
+            yc = self.y_pred = self._predicted_outputs(ps.attempt)
+            wy = self._y_halfwidths(yc)
+        else:
+            yc = wy = y
         requests = {}
         t = k * self.dt
         coupling = self.co.coupling
@@ -872,11 +930,19 @@ class _Loop:
             requests[sp.name] = pack(StepRequest, run_id=self.co.run_id, step=k, t=t, dt=self.dt, inputs=u.tolist(),
                                      input_derivatives=du, repeatable=ps.repeatable, attempt=ps.attempt,
                                      points=pts, jacobian=bool(pts) and sp.analytic,
-                                     window=self._window_spec(sp, u if start is z else self._inputs(sp, start, y), w)
+                                     window=self._step_window(sp, u, start, z, y, w, yc, wy)
                                      if sp.name in windowed else None)
         kept = {n: r for n, r in self.replies.items() if n not in requests} if ps.resend is not None else {}
         send = getattr(self.co.transport, "send", None)
-        return _Sent(requests, h, w, send("step", requests) if send is not None else None, ps, start, kept)
+        return _Sent(requests, h, w, send("step", requests) if send is not None else None, yc, wy, ps, start,
+                     kept)
+
+    def _step_window(self, sp: SubsystemPlan, u: FloatArray, start: FloatArray, z: FloatArray, y: FloatArray,
+                     w: FloatArray, yc: FloatArray, wy: FloatArray) -> dict[str, Any]:
+        """The window of a step request: around the fast loop's start (and the predicted linked outputs)."""
+        if len(self.ycols[sp.name]):
+            return self._window_spec(sp, self._inputs(sp, start, yc), w, wy)
+        return self._window_spec(sp, u if start is z else self._inputs(sp, start, y), w)
 
     def complete(self, k: int, z: FloatArray, sent: _Sent) -> tuple[FloatArray, float]:
         """Collect the replies of step k, then point B: n fast iterations from the pass's start (z_k when
@@ -904,7 +970,7 @@ class _Loop:
         # B: s and J at (x_{k+1}, z_k), then n fast iterations
         # those not answered at z_k by the step reply (no window, or one that did not fit) are queried exactly
         later = [sp for sp in self.queried if sp.name not in early and not (
-            sp.name in windowed and self._take_window(sp, replies[sp.name].window, z, w, k))]
+            sp.name in windowed and self._take_window(sp, replies[sp.name].window, z, w, k, sent.yc, sent.wy))]
         y_links = self._outputs()
         if self.scalar and not later:
             return self._step_scalar(k, z, y_links)
@@ -914,8 +980,9 @@ class _Loop:
             if sp.name in early:
                 rep = replies[sp.name]
                 self._absorb(sp, rep.top, rep.jacobian, True, h, dTdz, k)
-            elif sp.name not in late_names:
-                self._from_window(sp, z, dTdz)
+            elif sp.name not in late_names and not self._from_window(sp, z, dTdz, y_links):
+                late_names.add(sp.name)  # the linked outputs came out beyond the window's reach along them
+                later.append(sp)
         if later:
             if windowed:
                 self.fallbacks += 1
@@ -1024,6 +1091,8 @@ class _Loop:
         assert res is not None and self.moved is not None
         self.recent_dz = [*self.recent_dz[-2:], self.moved]
         self.moved = None
+        if self.y_pred is not None:
+            self.recent_dy = [*self.recent_dy[-2:], np.abs(self.y - self.y_pred)]
         self.history.append(StepRecord(s=float(np.abs(res.s).max()), saturated=res.saturated / self.n,
                                        remnant=res.remnant, jacobian=res.jacobian))
         del self.history[:-200]

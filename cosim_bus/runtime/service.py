@@ -129,6 +129,7 @@ class SubsystemService:
         self.budget = budget or QueryBudget()
         self._used: dict[int, int] = {}  # z-queries answered at each recent state
         self.refused_over_budget = 0
+        self.refused_windows = 0  # window fits given up because the model refused a sample point
         # checkpoints after every step, on this machine only, when the class can save and restore its state
         self.state_dir = state_dir if state_dir is not None and factory.offers_checkpoints() else None
         if self.state_dir is not None:
@@ -391,8 +392,17 @@ class SubsystemService:
                         float(_lookup(got, o, "top()"))
                 raise
 
-        fit = fit_adaptive(f, axes.shape[0], len(outputs), spec.tol,
-                           spec.max_samples if max_samples is None else max_samples, start_degree=spec.degree)
+        try:
+            fit = fit_adaptive(f, axes.shape[0], len(outputs), spec.tol,
+                               spec.max_samples if max_samples is None else max_samples, start_degree=spec.degree)
+        except _Refused:
+            raise
+        except Exception as exc:  # a sample point outside the model's domain (a root of a negative number, a
+            # table's end): no series over this window; the coordinator narrows it or asks at its points exactly
+            log.info("subsystem %s: no window fit (%s: %s); answered as not converged", self.name,
+                     type(exc).__name__, exc)
+            self.refused_windows += 1
+            return {"degree": 0, "coefficients": [], "error": [], "converged": False, "samples": 0}
         if self.budget.max_queries_per_step is not None:
             self._used[self._state] = self._used.get(self._state, 0) + fit.samples
         return {"degree": fit.degree, "coefficients": fit.coeffs.ravel().tolist(), "error": fit.error.tolist(),

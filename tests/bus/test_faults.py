@@ -213,8 +213,11 @@ def test_run_says_why_a_service_process_ended_before_the_run(tmp_path):
     (out / "state").write_text("not a folder")
     proc = cosim("run", SYSTEM, "--out", str(out), "--no-plots", "--set", f"subsystem.A.source=../../{CKPT_A}")
     assert proc.returncode == 1, proc.stdout + proc.stderr
-    assert "The service process of A (pid " in proc.stderr
-    assert f"exited with code 2 before the run started; its log {out / 'logs' / 'A.log'} ends with:" in proc.stderr
+    # both A and B keep checkpoints: whichever starts first is the one named
+    who = re.search(r"The service process of ([AB]) \(pid ", proc.stderr)
+    assert who is not None, proc.stderr
+    log = out / "logs" / f"{who.group(1)}.log"
+    assert f"exited with code 2 before the run started; its log {log} ends with:" in proc.stderr
     assert (f"--state-dir {out / 'state'}: cannot use it as the folder of checkpoints (File exists); give a "
             "directory this service may write") in proc.stderr
     assert not (out / "results.csv").exists()

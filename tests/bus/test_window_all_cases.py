@@ -34,7 +34,9 @@ def test_window_matches_exact(case, tmp_path):
     else:
         np.testing.assert_allclose(b, a, rtol=0, atol=1e-6, equal_nan=True)
     n = se.config["coordinator"]["n"]
+    # every pass of a step (one, unless the coupling form repeats steps) is a step round trip
+    passes_e, passes_w = round(se.coupling_passes_per_step * se.steps), round(sw.coupling_passes_per_step * sw.steps)
     # exact form: at most the step plus one round trip per fast iteration (fewer once s is at round-off)
-    assert se.round_trips <= 2 + se.steps * (n + 1)
+    assert se.round_trips <= 2 + passes_e * (n + 1)
     # window form: the step's reply serves the fast iterations; only fallbacks add round trips
-    assert sw.round_trips == 2 + se.steps + sw.window_fallbacks
+    assert sw.round_trips == 2 + passes_w + sw.window_fallbacks

@@ -51,7 +51,7 @@ def test_both_forms_complete_with_their_compiled_structure(table):
         assert r["index"] == ({"merge_eq_B": 2, "merge_sum": 1} if r["form"] == "vector" else {"merge_eq_B": 2})
     trips = {r["form"]: r["round_trips_per_step"] for r in table["rows"]}
     assert trips["vector"] < 1.05  # window z-queries: one round trip per step
-    assert trips["reduced"] > 2  # B's input holds an ordinary output: exact queries
+    assert trips["reduced"] < 1.05  # B's input also holds line.mdot: its window spans that output too
 
 
 def test_first_order_after_the_start_up(table):

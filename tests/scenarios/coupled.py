@@ -1,7 +1,8 @@
-"""Variants of the paper's subsystem A for the coupling tests (named by path in the tests' systems)."""
+"""Variants of the paper's subsystem A for the coupling and window tests (named by path in the systems)."""
 
 from __future__ import annotations
 
+import math
 import sys
 from pathlib import Path
 
@@ -37,3 +38,12 @@ class RefusesRepeatsA(SubsystemA):
             raise RuntimeError(f"cannot repeat the step from t = {t:g}")
         self._seen.add(t)
         super().step(t, dt, u)
+
+
+class BoundedDomainA(SubsystemA):
+    """A with fct(u) = -sqrt(2 - u): its model refuses any u > 2 (a root of a negative number)."""
+
+    def __init__(self, **kw) -> None:
+        super().__init__(**kw)
+        self._fct = lambda u: -math.sqrt(2.0 - u)
+        self._dfct = lambda u: 0.5 / math.sqrt(2.0 - u)

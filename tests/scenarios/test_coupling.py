@@ -139,3 +139,37 @@ def test_the_console_warns_before_an_extrapolation_outside_the_stable_region(tmp
     assert "coupling extrapolate (order 1)" in proc.stdout
     assert "warning: coupling = \"extrapolate\"" in proc.stdout and "lambda >= 2 dt" in proc.stdout
     assert "passes per step" in proc.stdout
+
+
+def test_the_coupling_example_of_the_readme(tmp_path):
+    s = run_memory(paper_system("coupling"), tmp_path / "iterate")
+    held = run_memory(paper_system("coupling", "coordinator.coupling=hold"), tmp_path / "hold")
+    assert s.coupling == "iterate" and s.coupling_order == 2 and s.converged
+    assert 2.5 < s.coupling_passes_per_step < 4.0 and s.coupling_unconverged_steps == 0
+    assert s.late_max_abs_g < 2e-5 < 1e-3 < held.late_max_abs_g
+
+
+def test_a_window_reaching_outside_the_models_domain_narrows_instead_of_failing(tmp_path):
+    # n * eps0 = 20: the first windows reach u = 20, where sqrt(2 - u) is refused; the solution stays near 0
+    sets = (f"subsystem.A.source={VARIANTS}:BoundedDomainA", "boundary.z.initial=0.0", "run.t_end=3")
+    exact = run_memory(paper_system("fig9b", *sets, "coordinator.zquery=exact"), tmp_path / "exact")
+    window = run_memory(paper_system("fig9b", *sets), tmp_path / "window")
+    assert exact.status == window.status == "completed", window.message
+    assert window.window_fallbacks > 0
+    a, b = columns(tmp_path / "exact"), columns(tmp_path / "window")
+    np.testing.assert_allclose(b["A.y"], a["A.y"], rtol=0, atol=1e-9)
+    assert window.round_trips_per_step < exact.round_trips_per_step
+
+
+CASES = ("fig6a", "fig6b", "fig6c", "fig9a", "fig9b", "fig12a", "fig12a_n10", "fig12b", "fig12b_n3")
+
+
+def test_iterate_keeps_the_outcome_of_every_paper_case(tmp_path):
+    passes = []
+    for case in CASES:
+        held = run_memory(paper_system(case), tmp_path / f"{case}_hold")
+        it = run_memory(paper_system(case, "coordinator.coupling=iterate"), tmp_path / f"{case}_iterate")
+        assert it.status == held.status == "completed", (case, it.message)
+        assert it.converged == held.converged, case
+        passes.append(it.coupling_passes_per_step)
+    assert max(passes) < 6 and sum(passes) / len(passes) < 4
