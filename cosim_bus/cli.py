@@ -17,7 +17,7 @@ from typing import Any
 from . import __version__
 from .config import load_system
 from .errors import ConfigError, CosimError, TransportError
-from .runtime.coordinator import FaultPolicy
+from .runtime.exchange import FaultPolicy
 from .runtime.service import QueryBudget
 from .security import TlsFiles, check_endpoints, open_failure_hint
 
@@ -137,7 +137,7 @@ def _prepare(co: Any, cfg: Any, quiet: bool) -> None:
     """After the handshake, before step 0: refuse a system with junctions whose ds/dz is singular at the
     initial point (a ConfigError naming junction and port), then print the plan."""
     if cfg.junctions:
-        from .runtime.junctions import check_initial_jacobian
+        from .runtime.preflight import check_initial_jacobian
 
         check_initial_jacobian(co)
     if not quiet:
@@ -338,8 +338,9 @@ def cmd_fmu(args: argparse.Namespace) -> int:
 def cmd_describe(args: argparse.Namespace) -> int:
     import json
 
-    from .runtime.junctions import describe_system, render
+    from .runtime.junctions import render
     from .runtime.local import memory_coordinator
+    from .runtime.preflight import describe_system
 
     system = load_system(args.system, args.set)
     try:

@@ -72,8 +72,9 @@ class FixedPoint:
 
     * an accelerated step longer than ``reach`` times the plain step (a secant through a nearly flat
       residual, or onto another branch of the function), or not finite;
-    * after a pass whose residual grew: the history is dropped and the iteration goes on from the
-      plain step.
+    * after a pass whose residual grew ``blowup`` times or more: the history is dropped and the iteration
+      goes on from the plain step. (A residual that grows less is kept: where the plain step overshoots,
+      G' < -1 in some direction, only the extrapolation over the passes converges.)
 
     Parameters
     ----------
@@ -85,13 +86,17 @@ class FixedPoint:
         Passes the Anderson step looks back over (1: secant).
     reach : float
         The longest accelerated step, in plain steps.
+    blowup : float
+        The growth of the residual over one pass that drops the history.
     """
 
-    def __init__(self, scale: FloatArray, tol: float, memory: int = 2, reach: float = 8.0) -> None:
+    def __init__(self, scale: FloatArray, tol: float, memory: int = 2, reach: float = 8.0,
+                 blowup: float = 5.0) -> None:
         self.scale = np.maximum(1.0, np.abs(np.asarray(scale, dtype=float)))
         self.tol = tol
         self.memory = memory
         self.reach = reach
+        self.blowup = blowup
         self._v: list[FloatArray] = []
         self._g: list[FloatArray] = []
         self.accelerated = 0  # passes whose guess was an accelerated step
@@ -109,7 +114,7 @@ class FixedPoint:
         v = np.asarray(v, dtype=float)
         gv = np.asarray(gv, dtype=float)
         res = self.residual(v, gv)
-        if res > self.last_residual:  # the last (accelerated) guess made things worse: start afresh
+        if res > self.blowup * self.last_residual:  # the last guess made things much worse: start afresh
             self._v, self._g = [], []
         self.last_residual = res
         self._v.append(v)

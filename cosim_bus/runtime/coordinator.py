@@ -31,8 +31,6 @@ from ..errors import (
     ProtocolError,
     SingularJacobianError,
     SubsystemError,
-    SubsystemUnavailable,
-    TransportError,
 )
 from ..numerics import chebyshev, fd_steps, multirate_update, multirate_update_scalar
 from ..numerics.control import StepRecord, diagnose, growing
@@ -40,7 +38,6 @@ from ..protocol import (
     DescribeReply,
     DescribeRequest,
     ErrorReply,
-    RestoreRequest,
     StepReply,
     StepRequest,
     TopReply,
@@ -50,11 +47,12 @@ from ..protocol import (
     encode,
     pack,
 )
-from ..subsystem import derivative_name
-from ..transport.base import Phase, Transport
+from ..transport.base import Transport
 from .coupling import Coupling, Pass, coupling_problems, make_coupling, stability_note
+from .exchange import Exchange, FaultPolicy
 from .plan import Plan, SubsystemPlan, compile_plan
 from .results import ResultsWriter, RunSummary, write_summary
+from .zquery import absorb, check_finite, stencil
 
 __all__ = ["Coordinator", "FaultPolicy", "Monitor", "new_run_id"]
 
@@ -70,31 +68,6 @@ class Monitor(Protocol):
     def status(self, info: Mapping[str, Any]) -> None: ...
 
     def row(self, values: Sequence[float], force: bool = False) -> None: ...
-
-
-@dataclass(frozen=True)
-class FaultPolicy:
-    """How the coordinator rides out faults of the bus.
-
-    Parameters
-    ----------
-    reconnect
-        Seconds to wait for a lost router to come back before the run fails.
-    retries
-        Times an unanswered request is sent again while its subsystem still looks alive.
-    backoff
-        First pause between attempts, in seconds; it doubles with every attempt.
-    grace
-        Seconds to wait, when a subsystem's token vanished, for the session to notice a lost router.
-    resume
-        Seconds to wait for a lost subsystem that keeps checkpoints to come back (0: fail at once).
-    """
-
-    reconnect: float = 10.0
-    retries: int = 4
-    backoff: float = 0.05
-    grace: float = 0.5  # before a vanished token counts as a dead subsystem, time to notice a lost router
-    resume: float = 30.0  # seconds to wait for a lost subsystem that keeps checkpoints (0: do not resume)
 
 
 def new_run_id() -> str:
@@ -119,179 +92,18 @@ class Coordinator:
 
     def __init__(self, config: SystemConfig, transport: Transport, run_id: str | None = None,
                  transport_name: str = "memory", faults: FaultPolicy | None = None,
-                 report: Callable[[str], None] | None = None) -> None:
+                 report: Callable[[str], None] | None = None, restart: Callable[[str], None] | None = None
+                 ) -> None:
         self.config = config
-        self.transport = transport
         self.run_id = run_id or new_run_id()
         self.transport_name = transport_name
-        self.faults = faults or FaultPolicy()
         self.report = report or (lambda line: None)
+        #: Every message to the subsystems goes through it (``restart``: starts a lost one's process again).
+        self.exchange = Exchange(transport, self.run_id, faults, self.report, restart)
+        self.exchange.parameters = {s.name: s.parameters for s in config.subsystems}
         self.plan: Plan | None = None
-        self.descriptions: dict[str, DescribeReply] = {}
-        self.round_trips = 0
-        self.interruptions: list[dict[str, Any]] = []
-        #: Called with a subsystem's name to start it again (set by whoever started it), or None.
-        self.restart: Callable[[str], None] | None = None
+        self.descriptions: dict[str, DescribeReply] = self.exchange.descriptions
         self.coupling: Coupling | None = None
-        self._resumed: set[tuple[str, int]] = set()  # (subsystem, state) brought back once already
-
-    # -- messaging -----------------------------------------------------------------------------------
-    def _exchange(self, phase: Phase, requests: Mapping[str, Any], step: int | None, sent: Any = None
-                  ) -> dict[str, Any]:
-        """Send messages (or their bytes) to subsystems in parallel and return every reply, decoded.
-
-        ``sent`` is the transport's handle when the requests went out already (:meth:`_Loop.send`).
-
-        Error replies become :class:`SubsystemError`. A reply for another run or step is discarded with a
-        warning and the request sent again (a service answers a repeated step from its cache, so it never
-        steps twice). Silence is classified: a timeout means hung; no reply while the subsystem's liveliness
-        token is gone means killed or disconnected; no reply while the router is lost means waiting for the
-        router (up to ``faults.reconnect`` seconds). Anything else is retried with backoff.
-        """
-        pending = dict(requests)
-        replies: dict[str, Any] = {}
-        attempt, outage = 0, None
-        policy = self.faults
-        while True:
-            t_sent = time.monotonic()
-            try:
-                if sent is not None:  # the first attempt went out already; any retry is sent anew
-                    handle, sent = sent, None
-                    raw = self.transport.collect(handle)
-                else:
-                    raw = self.transport.exchange(phase, {n: m if isinstance(m, bytes) else encode(m)
-                                                          for n, m in pending.items()})
-                silent: dict[str, str] = {}
-            except SubsystemUnavailable as exc:
-                if not exc.missing:
-                    raise
-                raw, silent = exc.replies, dict(exc.missing)
-            self.round_trips += 1
-            for name, data in raw.items():
-                msg = self._read_reply(name, data, phase, step)
-                if msg is None:
-                    silent[name] = "stale"
-                else:
-                    replies[name] = msg
-                    pending.pop(name)
-            if not pending:
-                if outage is not None:
-                    self._note_interruption(step, phase, "router", time.monotonic() - outage)
-                return replies
-            hung = [n for n, why in silent.items() if why == "timeout"]
-            if hung:
-                raise SubsystemUnavailable(
-                    f"subsystem {hung[0]} did not answer the {phase} request within {self._timeout():g} s: it "
-                    "is hung or overloaded (if its steps are legitimately slow, raise --timeout)",
-                    subsystem=hung[0], step=step, code="timeout")
-            if not self._connected():
-                now = time.monotonic()
-                if outage is None:
-                    outage = now
-                    self.report(f"  lost the connection to the router at step {step}; waiting up to "
-                                f"{policy.reconnect:g} s for it to come back")
-                if now - outage > policy.reconnect:
-                    raise TransportError(f"lost the connection to the router during the {phase} request of step "
-                                         f"{step}, and it did not come back within {policy.reconnect:g} s")
-                time.sleep(0.1)
-                continue
-            attempt += 1
-            time.sleep(policy.backoff * 2 ** min(attempt, 6))
-            gone = [n for n in pending if not self._alive(n)]
-            if gone and (attempt >= 2 or outage is None):
-                waited = time.monotonic() - t_sent
-                # a lost router takes every token with it, and the session may not know it yet
-                time.sleep(policy.grace)
-                if not self._connected():
-                    continue
-                if all(self._resume(n, phase, step) for n in gone):
-                    attempt = 0
-                    continue
-                again = " again, after it was brought back at this step" if (gone[0], step) in self._resumed else ""
-                raise SubsystemUnavailable(
-                    f"subsystem {gone[0]} is gone{again}: no reply to the {phase} request (after {waited:.2f} s) and "
-                    "its liveliness token was lost (process killed, crashed, hung past its lease, or disconnected)",
-                    subsystem=gone[0], step=step, code="gone")
-            if attempt > policy.retries:
-                name = next(iter(pending))
-                raise SubsystemUnavailable(f"subsystem {name} did not answer the {phase} request after "
-                                           f"{policy.retries + 1} attempts", subsystem=name, step=step)
-
-    def _read_reply(self, name: str, data: bytes, phase: str, step: int | None) -> Any:
-        """Decode one reply; None (with a warning) for a reply to another run or step."""
-        try:
-            msg = decode(data)
-        except ProtocolError as exc:
-            raise SubsystemError(f"subsystem {name} sent an unreadable {phase} reply: {exc}",
-                                 subsystem=name, step=step, code="malformed") from exc
-        if isinstance(msg, ErrorReply):
-            raise SubsystemError(f"subsystem {name} refused the {phase} request: {msg.message}",
-                                 subsystem=name, step=step, code=msg.code)
-        got = msg.step if hasattr(msg, "step") else getattr(msg, "state", None)
-        if msg.run_id != self.run_id or (step is not None and got is not None and got != step):
-            log.warning("discarded a %s reply of subsystem %s for run %r step %s (expected run %r step %s)",
-                        phase, name, msg.run_id, got, self.run_id, step)
-            return None
-        return msg
-
-    def _resume(self, name: str, phase: str, step: int | None) -> bool:
-        """Bring back a lost subsystem that keeps checkpoints: wait for it (restart it if we started it),
-        describe it again and restore the state the pending request expects (``step``: a step request for
-        step k and a z-query at state k both expect state k). False if it cannot be."""
-        desc = self.descriptions.get(name)
-        if desc is None or not desc.capabilities.checkpoints or self.faults.resume <= 0:
-            return False
-        state = step if phase in ("step", "top") else None
-        if state is None:
-            return False
-        if (name, state) in self._resumed:  # restored here once and lost again: it fails at this step
-            self.report(f"  subsystem {name} was lost again at step {step} after it was brought back there; "
-                        "not resuming it a second time")
-            return False
-        self._resumed.add((name, state))
-        t0 = time.monotonic()
-        self.report(f"  subsystem {name} was lost at step {step}; it keeps checkpoints, so waiting up to "
-                    f"{self.faults.resume:g} s for it to come back")
-        if self.restart is not None:
-            self.restart(name)
-        spec = self.config.subsystem(name)
-        while time.monotonic() - t0 < self.faults.resume:
-            if not self._alive(name):
-                time.sleep(0.05)
-                continue
-            try:
-                again = decode(self.transport.exchange("describe", {name: encode(DescribeRequest(
-                    run_id=self.run_id, subsystem=name, parameters=spec.parameters))})[name])
-                if not isinstance(again, DescribeReply) or again.inputs != desc.inputs or \
-                        again.outputs != desc.outputs:
-                    raise SubsystemError(f"subsystem {name} came back with other ports; cannot resume the run",
-                                         subsystem=name, step=step, code="changed")
-                back = decode(self.transport.exchange("restore", {name: encode(RestoreRequest(
-                    run_id=self.run_id, state=state))})[name])
-            except SubsystemUnavailable:
-                time.sleep(0.1)  # routable a moment after its token appears
-                continue
-            if isinstance(back, ErrorReply):
-                raise SubsystemError(f"subsystem {name} came back but could not restore state {state}: "
-                                     f"{back.message}", subsystem=name, step=step, code=back.code)
-            self.round_trips += 2
-            self._note_interruption(step, phase, f"subsystem {name}", time.monotonic() - t0)
-            return True
-        return False
-
-    def _note_interruption(self, step: int | None, phase: str, cause: str, seconds: float) -> None:
-        self.interruptions.append({"step": step, "phase": phase, "cause": cause, "seconds": round(seconds, 3)})
-        what = "the router is back" if cause == "router" else f"{cause} is back and restored"
-        self.report(f"  {what} after {seconds:.2f} s; continuing at step {step}")
-
-    def _connected(self) -> bool:
-        return bool(getattr(self.transport, "connected", lambda: True)())
-
-    def _alive(self, name: str) -> bool:
-        return bool(getattr(self.transport, "alive", lambda n: True)(name))
-
-    def _timeout(self) -> float:
-        return float(getattr(self.transport, "timeout", 0.0))
 
     def _unstable(self, lead: str = ". ") -> str:
         """For a run with an extrapolated coupling that diverged: why (lambda against dt, the defect's growth)."""
@@ -313,6 +125,15 @@ class Coordinator:
                            "exceeds eps0, or raise lambda if J is too small")
         return head + diagnose(loop.history, co.n, co.eps0, co.lam)
 
+    @property
+    def transport(self) -> Transport:
+        """The transport the run's messages go over."""
+        return self.exchange.transport
+
+    @transport.setter
+    def transport(self, transport: Transport) -> None:
+        self.exchange.transport = transport
+
     # -- handshake -----------------------------------------------------------------------------------
     def handshake(self) -> Plan:
         """Describe every subsystem with its parameters; check versions, ports and orders.
@@ -324,8 +145,7 @@ class Coordinator:
         """
         requests = {s.name: DescribeRequest(run_id=self.run_id, subsystem=s.name, parameters=s.parameters)
                     for s in self.config.subsystems}
-        raw = self.transport.exchange("describe", {n: encode(m) for n, m in requests.items()})
-        self.round_trips += 1
+        raw = self.exchange.raw("describe", {n: encode(m) for n, m in requests.items()})
         problems = []
         for name in requests:
             try:
@@ -352,10 +172,8 @@ class Coordinator:
         if problems:
             raise ConfigError(problems)
         # subsystems that one process serves: their step and top requests in one query, if the bus can
-        batches = {n: d.batch for n, d in self.descriptions.items() if d.batch in self.descriptions}
-        use_batches = getattr(self.transport, "use_batches", None)
-        if batches and use_batches is not None:
-            use_batches(batches)
+        self.exchange.use_batches({n: d.batch for n, d in self.descriptions.items()
+                                   if d.batch in self.descriptions})
         return self.plan
 
     # -- the loop ------------------------------------------------------------------------------------
@@ -420,10 +238,11 @@ class Coordinator:
                         progress(step + 1, N)
             k = N
             message = f"completed {N} steps"
-            if self.interruptions:
-                message += (f"; rode out {len(self.interruptions)} interruption(s) ("
+            rode = self.exchange.interruptions
+            if rode:
+                message += (f"; rode out {len(rode)} interruption(s) ("
                             + ", ".join(f"{'router' if i['cause'] == 'router' else i['cause']} lost at step "
-                                        f"{i['step']} for {i['seconds']:.2f} s" for i in self.interruptions) + ")")
+                                        f"{i['step']} for {i['seconds']:.2f} s" for i in rode) + ")")
         except NonFiniteOutputError as exc:
             status, failed_step, culprit = "diverged", k, exc.subsystem
             message = f"diverged at step {k}{_at_pass(attempt)} (t = {k * cfg.dt:.6g} s): {exc}{self._unstable()}"
@@ -448,7 +267,8 @@ class Coordinator:
         loop_s = time.perf_counter() - t_loop
         done = writer.rows - 1 if writer.rows else 0
         converged = (status == "completed" and stats.late_g < cfg.tol and stats.late_s < cfg.tol)
-        queries = int(getattr(self.transport, "queries", 0))
+        queries = self.exchange.queries
+        round_trips = self.exchange.round_trips
         diagnosis = "" if converged or status == "failed" else self._diagnosis(loop)
         summary = RunSummary(
             status=status, message=message, run_id=self.run_id, transport=self.transport_name,
@@ -459,14 +279,14 @@ class Coordinator:
             index=dict(zip(plan.constraints, (int(r) for r in plan.index))),
             wall_s=time.perf_counter() - t_start, loop_s=loop_s,
             steps_per_s=done / loop_s if loop_s > 0 else math.nan,
-            round_trips=self.round_trips, round_trips_per_step=self.round_trips / max(done, 1),
+            round_trips=round_trips, round_trips_per_step=round_trips / max(done, 1),
             window_fallbacks=loop.fallbacks if loop is not None else 0,
             coupling=coupling.name, coupling_order=coupling.order,
             coupling_passes_per_step=coupling.passes / max(done, 1) if done else math.nan,
             coupling_unconverged_steps=coupling.unconverged, coupling_max_defect=coupling.max_defect,
             queries=queries, queries_per_step=queries / max(done, 1),
-            batches=dict(getattr(self.transport, "batches", {})),
-            interruptions=list(self.interruptions), diagnosis=diagnosis,
+            batches=self.exchange.batches,
+            interruptions=list(self.exchange.interruptions), diagnosis=diagnosis,
             failed_step=failed_step, subsystem=culprit,
             config=self.config.model_dump(mode="json", by_alias=True),
         )
@@ -553,6 +373,7 @@ class _Loop:
 
     def __init__(self, co: Coordinator, plan: Plan) -> None:
         self.co = co
+        self.exchange = co.exchange
         self.plan = plan
         self.maps = plan.maps
         settings = co.config.coordinator
@@ -625,32 +446,6 @@ class _Loop:
             return sp.offset + sp.Gz @ z
         return sp.offset + sp.Gz @ z + sp.Gy @ y
 
-    def _check_finite(self, values: FloatArray, sp: SubsystemPlan, what: str, step: int) -> None:
-        """Stop the run, naming the subsystem and the output, if ``values`` holds NaN or an infinity.
-
-        ``values`` is a subsystem's derivative block (its outputs' y..y^(q-1), concatenated), or rows of
-        y^(q) (one column per output), or Jacobian or window blocks (named by ``what`` alone).
-        """
-        if np.all(np.isfinite(values)):
-            return
-        bad = []
-        if values.ndim == 1 and values.size == sum(sp.orders):  # y..y^(q-1) of each output
-            off = 0
-            for name, q in zip(sp.outputs, sp.orders):
-                for k in range(q):
-                    if not np.isfinite(values[off + k]):
-                        bad.append(f"{derivative_name(name, k)} = {values[off + k]}")
-                off += q
-        elif values.ndim == 2 and values.shape[1] == len(sp.outputs):  # rows of y^(q)
-            for j, (name, q) in enumerate(zip(sp.outputs, sp.orders)):
-                col = values[:, j]
-                if not np.all(np.isfinite(col)):
-                    bad.append(f"{name}^({q}) = {col[~np.isfinite(col)][0]}")
-        detail = ", ".join(bad) if bad else f"{values.ravel().tolist()}"
-        raise NonFiniteOutputError(f"subsystem {sp.name} returned a non-finite value in {what}: {detail}; "
-                                   "check its model and integrator at this state",
-                                   step=step, subsystem=sp.name)
-
     def _culprits_of_singular_J(self, dTdz: FloatArray) -> str:
         """The subsystems in the constraints whose y^(q) do not depend on z (zero contribution to J)."""
         names = []
@@ -672,39 +467,16 @@ class _Loop:
         return best, size
 
     # z-queries --------------------------------------------------------------------------------------
+    def _check_finite(self, values: FloatArray, sp: SubsystemPlan, what: str, step: int) -> None:
+        check_finite(values, sp, what, step)
+
     def _stencil(self, sp: SubsystemPlan, z: FloatArray, y: FloatArray, jacobian: bool,
                  h: FloatArray) -> list[list[float]]:
-        """Rows of trial inputs: u(z), then u(z +- h_l e_l) for each finite-difference column l."""
-        u = self._inputs(sp, z, y)
-        rows = [u]
-        if jacobian and not sp.analytic:
-            for col in sp.fd_columns:
-                du = sp.Gz[:, col] * h[col]
-                rows += [u + du, u - du]
-        return [r.tolist() for r in rows]
+        return stencil(sp, self._inputs(sp, z, y), h, jacobian)
 
     def _absorb(self, sp: SubsystemPlan, top: list[list[float]], jac: list[list[list[float]]],
                 jacobian: bool, h: FloatArray, dTdz: FloatArray | None, step: int) -> None:
-        """Store one subsystem's top values (and its rows of dT/dz) from a reply."""
-        n_out = len(sp.outputs)
-        expected = 1 + (2 * len(sp.fd_columns) if jacobian and not sp.analytic else 0)
-        vals = np.asarray(top, dtype=float)
-        if vals.shape != (expected, n_out):
-            raise SubsystemError(f"subsystem {sp.name} returned top values of shape {vals.shape}, expected "
-                                 f"{(expected, n_out)}", subsystem=sp.name, step=step, code="bad_size")
-        self._check_finite(vals, sp, "y^(q) (top)", step)
-        self.T[sp.out_slice] = vals[0]
-        if jacobian and dTdz is not None:
-            if sp.analytic:
-                J = np.asarray(jac, dtype=float)
-                if J.shape[:1] != (1,) or J.shape[1:] != (n_out, len(sp.inputs)):
-                    raise SubsystemError(f"subsystem {sp.name} returned a Jacobian of shape {J.shape}",
-                                         subsystem=sp.name, step=step, code="bad_size")
-                self._check_finite(J, sp, "d y^(q) / d u", step)
-                dTdz[sp.out_slice] = J[0] @ sp.Gz
-            else:
-                for a, col in enumerate(sp.fd_columns):
-                    dTdz[sp.out_slice, col] = (vals[1 + 2 * a] - vals[2 + 2 * a]) / (2.0 * h[col])
+        absorb(sp, top, jac, jacobian, h, self.T, dTdz, step)
 
     def _query(self, z: FloatArray, jacobian: bool, y: FloatArray,
                only: list[SubsystemPlan] | None = None, rewindow: bool = False) -> FloatArray | None:
@@ -724,7 +496,7 @@ class _Loop:
                                   window=self._window_spec(sp, self._inputs(sp, z, y), w)
                                   if sp.name in windowed and len(sp.fd_columns) else None)
                     for sp in targets}
-        replies = self.co._exchange("top", requests, self.state)
+        replies = self.exchange("top", requests, self.state)
         for sp in targets:
             rep: TopReply = replies[sp.name]
             self._absorb(sp, rep.top, rep.jacobian, jacobian, h, dTdz, self.state)
@@ -933,9 +705,7 @@ class _Loop:
                                      window=self._step_window(sp, u, start, z, y, w, yc, wy)
                                      if sp.name in windowed else None)
         kept = {n: r for n, r in self.replies.items() if n not in requests} if ps.resend is not None else {}
-        send = getattr(self.co.transport, "send", None)
-        return _Sent(requests, h, w, send("step", requests) if send is not None else None, yc, wy, ps, start,
-                     kept)
+        return _Sent(requests, h, w, self.exchange.send("step", requests), yc, wy, ps, start, kept)
 
     def _step_window(self, sp: SubsystemPlan, u: FloatArray, start: FloatArray, z: FloatArray, y: FloatArray,
                      w: FloatArray, yc: FloatArray, wy: FloatArray) -> dict[str, Any]:
@@ -947,11 +717,11 @@ class _Loop:
     def complete(self, k: int, z: FloatArray, sent: _Sent) -> tuple[FloatArray, float]:
         """Collect the replies of step k, then point B: n fast iterations from the pass's start (z_k when
         held). Returns z_{k+1} and the remnant."""
-        co, plan = self.co, self.plan
+        plan = self.plan
         h, w = sent.h, sent.w
         z = sent.start
         windowed, early = self.windowed_names, self.early_names
-        replies = co._exchange("step", sent.requests, k, sent=sent.handle)
+        replies = self.exchange("step", sent.requests, k, sent=sent.handle)
         if sent.kept:
             replies = {**sent.kept, **replies}
         self.replies = replies

@@ -32,7 +32,8 @@ from ..transport.zenoh_bus import (
     send_stop,
     wait_for_subsystems,
 )
-from .coordinator import Coordinator, FaultPolicy, Progress, new_run_id
+from .coordinator import Coordinator, Progress, new_run_id
+from .exchange import FaultPolicy
 from .loader import load_class
 from .results import RunSummary, write_summary
 from .service import QueryBudget, SubsystemService
@@ -133,8 +134,7 @@ def coordinate(system: SystemFile, bus: BusOptions, run_id: str, out_dir: Path, 
                                        subsystem=missing[0])
         transport = ZenohTransport(session, run_id, names, timeout, is_router=bus.mode == "router")
         co = Coordinator(system.config, transport, run_id=run_id, transport_name="zenoh", faults=faults,
-                         report=report)
-        co.restart = restart
+                         report=report, restart=restart)
         for attempt in range(5):  # a token can arrive just before its queryables are routable
             try:
                 co.handshake()

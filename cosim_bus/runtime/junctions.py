@@ -3,9 +3,9 @@
 :func:`expand_junctions` reads each bond's causality from the descriptions (a port that is an output is
 decided by its subsystem, an input is received), compiles the junctions with the pure kernel
 :mod:`cosim_bus.numerics.junctions`, and returns the system with the generated boundary variables,
-constraints and input links written out as if by hand. :func:`check_initial_jacobian` evaluates ds/dz at
-the initial point through the transport (one z-query, no step) and names the junction and port when it is
-singular. :func:`describe` says what the compilation produced.
+constraints and input links written out as if by hand. :func:`singular_culprits` names the junctions and
+ports behind a singular ds/dz (``runtime.preflight`` evaluates it at the initial point). :func:`describe`
+says what the compilation produced.
 """
 
 from __future__ import annotations
@@ -18,17 +18,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..config import BoundarySpec, ConstraintSpec, InputLink, JunctionSpec, SystemConfig
-from ..errors import ConfigError, ProtocolError, SingularJacobianError
-from ..numerics import fd_steps, newton_direction
+from ..errors import ConfigError
 from ..numerics.junctions import Bond, Compiled, Junction, Port, compile_junctions, format_terms
-from ..protocol import DescribeReply, ErrorReply, TopReply, TopRequest, decode, encode
+from ..protocol import DescribeReply
 
 if TYPE_CHECKING:
-    from .coordinator import Coordinator
     from .plan import Plan
 
-__all__ = ["Expansion", "expand_junctions", "check_initial_jacobian", "initial_jacobian", "describe",
-           "describe_system", "render"]
+__all__ = ["Expansion", "expand_junctions", "singular_culprits", "describe", "render"]
 
 FloatArray = NDArray[np.float64]
 
@@ -123,89 +120,7 @@ def expand_junctions(config: SystemConfig, descriptions: Mapping[str, DescribeRe
     return Expansion(expanded, tuple(compiled))
 
 
-# -- ds/dz at the initial point ---------------------------------------------------------------------
-def initial_jacobian(co: Coordinator) -> tuple[FloatArray, FloatArray] | None:
-    """s and J = ds/dz at (x_0, z_0), by one round of z-queries at state 0 (no subsystem is stepped).
-
-    Returns None when a subsystem refuses the query (the run reports that itself).
-    """
-    plan = co.plan if co.plan is not None else co.handshake()
-    z = plan.z0
-    h = fd_steps(z, co.config.coordinator.fd_step)
-    d = np.concatenate([np.asarray(co.descriptions[sp.name].initial[j], dtype=float)
-                        for sp in plan.subsystems for j in range(len(sp.outputs))] or [np.zeros(0)])
-    off = np.concatenate([[0], np.cumsum(plan.orders)])[:-1].astype(np.intp)
-    y = np.where(plan.orders == 0, 0.0, d[np.where(plan.orders == 0, 0, off)]) if d.size else \
-        np.zeros(len(plan.outputs))
-    requests, stencils = {}, {}
-    for sp in plan.subsystems:
-        if not sp.queried:
-            continue
-        u = sp.offset + sp.Gz @ z + sp.Gy @ y
-        rows = [u]
-        if not sp.analytic:
-            for col in sp.fd_columns:
-                du = sp.Gz[:, col] * h[col]
-                rows += [u + du, u - du]
-        stencils[sp.name] = rows
-        requests[sp.name] = encode(TopRequest(run_id=co.run_id, state=0, points=[r.tolist() for r in rows],
-                                              jacobian=sp.analytic))
-    if not requests:
-        return None
-    raw = co.transport.exchange("top", requests)
-    co.round_trips += 1
-    T = np.zeros(len(plan.outputs))
-    dTdz = np.zeros((len(plan.outputs), len(z)))
-    for sp in plan.subsystems:
-        if sp.name not in requests:
-            continue
-        try:
-            rep = decode(raw[sp.name])
-        except ProtocolError:
-            return None
-        if isinstance(rep, ErrorReply) or not isinstance(rep, TopReply):
-            return None
-        vals = np.asarray(rep.top, dtype=float)
-        if vals.shape != (len(stencils[sp.name]), len(sp.outputs)) or not np.all(np.isfinite(vals)):
-            return None
-        T[sp.out_slice] = vals[0]
-        if sp.analytic:
-            jac = np.asarray(rep.jacobian, dtype=float)
-            if jac.shape != (len(stencils[sp.name]), len(sp.outputs), len(sp.inputs)):
-                return None
-            dTdz[sp.out_slice] = jac[0] @ sp.Gz
-        else:
-            for a, col in enumerate(sp.fd_columns):
-                dTdz[sp.out_slice, col] = (vals[1 + 2 * a] - vals[2 + 2 * a]) / (2.0 * h[col])
-    return plan.maps.s(d, T, z), plan.maps.jacobian(dTdz)
-
-
-def check_initial_jacobian(co: Coordinator) -> FloatArray | None:
-    """Refuse to start when ds/dz is singular at the initial point; return J otherwise.
-
-    Raises
-    ------
-    ConfigError
-        Naming the boundary variables and constraints involved, with the junction and port each comes
-        from and the causality or derivative that would make the junction solvable. Nothing was stepped.
-    """
-    got = initial_jacobian(co)
-    if got is None:
-        return None
-    s, J = got
-    try:
-        newton_direction(J, s)
-        return J
-    except SingularJacobianError as exc:
-        problem = str(exc)
-    assert co.plan is not None
-    expansion = expand_junctions(co.config, co.descriptions)
-    raise ConfigError([f"ds/dz at the initial point (z0 = {co.plan.z0.tolist()}): {problem}; no z can "
-                       "satisfy the constraints there, nothing was stepped",
-                       *_singular_culprits(J, co.plan, expansion)])
-
-
-def _singular_culprits(J: FloatArray, plan: Plan, expansion: Expansion) -> list[str]:
+def singular_culprits(J: FloatArray, plan: Plan, expansion: Expansion) -> list[str]:
     origin = expansion.origin()
     scale = max(float(np.abs(J).max()), 1e-300)
     tiny = 1e-12 * scale
@@ -324,30 +239,6 @@ def describe(config: SystemConfig, descriptions: Mapping[str, DescribeReply], pl
                              "junction": where[0] if where else None, "meaning": where[1] if where else ""})
     return {"subsystems": subsystems, "junctions": junctions, "boundary": boundary,
             "constraints": constraints, "links": ordinary}
-
-
-def describe_system(co: Coordinator) -> tuple[dict[str, Any], ConfigError | None]:
-    """Handshake (if not done), compile, and evaluate ds/dz at the initial point; nothing is stepped.
-
-    Returns the summary of :func:`describe` with ``initial_jacobian`` added, and the error a singular
-    ds/dz would raise before step 0 (None if it is regular).
-    """
-    plan = co.plan if co.plan is not None else co.handshake()
-    info = describe(co.config, co.descriptions, plan)
-    problem: ConfigError | None = None
-    got = initial_jacobian(co)
-    if got is None:
-        info["initial_jacobian"] = None
-    else:
-        J = got[1]
-        cond = float(np.linalg.cond(J))
-        info["initial_jacobian"] = {"shape": list(J.shape), "condition": cond if np.isfinite(cond) else None,
-                                    "matrix": J.tolist()}
-        try:
-            check_initial_jacobian(co)
-        except ConfigError as exc:
-            problem = exc
-    return info, problem
 
 
 def render(info: Mapping[str, Any]) -> list[str]:

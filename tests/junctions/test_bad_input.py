@@ -14,8 +14,8 @@ import pytest
 from cosim_bus.cli import main
 from cosim_bus.config import parse_system
 from cosim_bus.errors import ConfigError
-from cosim_bus.runtime.junctions import check_initial_jacobian
 from cosim_bus.runtime.local import memory_coordinator
+from cosim_bus.runtime.preflight import check_initial_jacobian
 
 from ..conftest import ROOT
 from . import systems as S

@@ -13,8 +13,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cosim_bus.runtime.junctions import check_initial_jacobian
 from cosim_bus.runtime.local import memory_coordinator, run_memory
+from cosim_bus.runtime.preflight import check_initial_jacobian
 from cosim_bus.runtime.results import read_results
 
 from ..conftest import ROOT

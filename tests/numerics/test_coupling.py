@@ -87,11 +87,21 @@ def test_a_step_longer_than_reach_falls_back_to_the_plain_step():
     assert nxt[0] == pytest.approx(1.999) and fp.accelerated == 0
 
 
-def test_a_residual_that_grew_drops_the_history():
-    fp = FixedPoint(np.array([0.0]), 1e-12, memory=1, reach=100.0)
+def test_a_residual_that_blew_up_drops_the_history():
+    fp = FixedPoint(np.array([0.0]), 1e-12, memory=1, reach=100.0, blowup=5.0)
     fp.next(np.array([0.0]), np.array([1.0]))  # residual 1
-    nxt = fp.next(np.array([1.0]), np.array([3.0]))  # residual 2: worse, so no secant through the two
-    assert nxt[0] == 3.0 and fp.accelerated == 0
+    nxt = fp.next(np.array([1.0]), np.array([7.0]))  # residual 6: a blow-up, so no secant through the two
+    assert nxt[0] == 7.0 and fp.accelerated == 0
+
+
+def test_an_overshooting_plain_step_is_extrapolated_over():
+    # G(v) = -1.2 v + 2.2 (fixed point 1): the plain step diverges in an oscillation, the secant converges
+    def G(v):
+        return -1.2 * v + 2.2
+
+    fp = FixedPoint(np.array([0.0]), 1e-10, memory=1, reach=100.0)
+    v, passes = _solve(G, [0.0], fp)
+    assert v[0] == pytest.approx(1.0, abs=1e-9) and passes <= 4
 
 
 def test_convergence_is_relative_to_the_size_of_each_unknown():

@@ -1,0 +1,264 @@
+"""The coordinator's messages to its subsystems: fan-out, replies, and riding out faults of the bus.
+
+:class:`Exchange` sends a round of requests to named subsystems over a transport and returns their decoded
+replies. It counts the round trips, classifies silence (a hung subsystem, a killed one, a lost router),
+retries where a retry can help, and brings back a lost subsystem that keeps checkpoints (``resume``). The
+coordinator loop and the handshake go through it; nothing else talks to the transport.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from ..errors import ProtocolError, SubsystemError, SubsystemUnavailable, TransportError
+from ..protocol import DescribeReply, DescribeRequest, ErrorReply, RestoreRequest, decode, encode
+from ..transport.base import Phase, Transport
+
+__all__ = ["FaultPolicy", "Exchange"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class FaultPolicy:
+    """How the coordinator rides out faults of the bus.
+
+    Parameters
+    ----------
+    reconnect
+        Seconds to wait for a lost router to come back before the run fails.
+    retries
+        Times an unanswered request is sent again while its subsystem still looks alive.
+    backoff
+        First pause between attempts, in seconds; it doubles with every attempt.
+    grace
+        Seconds to wait, when a subsystem's token vanished, for the session to notice a lost router.
+    resume
+        Seconds to wait for a lost subsystem that keeps checkpoints to come back (0: fail at once).
+    """
+
+    reconnect: float = 10.0
+    retries: int = 4
+    backoff: float = 0.05
+    grace: float = 0.5  # before a vanished token counts as a dead subsystem, time to notice a lost router
+    resume: float = 30.0  # seconds to wait for a lost subsystem that keeps checkpoints (0: do not resume)
+
+
+class Exchange:
+    """Rounds of requests to the subsystems of one run, over ``transport``.
+
+    Parameters
+    ----------
+    transport
+        Reaches the subsystems.
+    run_id
+        The run every reply must belong to.
+    faults
+        How long to wait for a lost router or subsystem, and how often to retry.
+    report
+        Receives one line per event a user should see (a lost router, a subsystem brought back).
+    restart
+        Called with a subsystem's name to start its process again (by whoever started it), or None.
+    """
+
+    def __init__(self, transport: Transport, run_id: str, faults: FaultPolicy | None = None,
+                 report: Callable[[str], None] | None = None, restart: Callable[[str], None] | None = None) -> None:
+        self.transport = transport
+        self.run_id = run_id
+        self.faults = faults or FaultPolicy()
+        self.report = report or (lambda line: None)
+        self.restart = restart
+        self.round_trips = 0
+        self.interruptions: list[dict[str, Any]] = []
+        #: What resuming a subsystem needs: its description and its parameters (set at the handshake).
+        self.descriptions: dict[str, DescribeReply] = {}
+        self.parameters: dict[str, dict[str, Any]] = {}
+        self._resumed: set[tuple[str, int]] = set()  # (subsystem, state) brought back once already
+
+    def send(self, phase: Phase, requests: Mapping[str, bytes]) -> Any:
+        """Send a round at once and return the transport's handle for :meth:`__call__` (None when the
+        transport cannot send ahead: the round then goes out when it is collected)."""
+        send = getattr(self.transport, "send", None)
+        return send(phase, requests) if send is not None else None
+
+    def raw(self, phase: Phase, requests: Mapping[str, bytes]) -> dict[str, bytes]:
+        """One plain round trip (the handshake's): reply bytes by name, counted, no retries."""
+        raw = self.transport.exchange(phase, requests)
+        self.round_trips += 1
+        return raw
+
+    @property
+    def queries(self) -> int:
+        """Bus queries sent (a batch to a process serving several subsystems counts one)."""
+        return int(getattr(self.transport, "queries", 0))
+
+    @property
+    def batches(self) -> dict[str, list[str]]:
+        return dict(getattr(self.transport, "batches", {}))
+
+    def use_batches(self, batches: Mapping[str, str]) -> None:
+        """Tell the transport which subsystems one process serves, if it can batch their requests."""
+        use = getattr(self.transport, "use_batches", None)
+        if batches and use is not None:
+            use(batches)
+
+    def __call__(self, phase: Phase, requests: Mapping[str, Any], step: int | None, sent: Any = None
+                 ) -> dict[str, Any]:
+        """Send messages (or their bytes) to subsystems in parallel and return every reply, decoded.
+
+        ``sent`` is the handle of :meth:`send` when the requests went out already.
+
+        Error replies become :class:`SubsystemError`. A reply for another run or step is discarded with a
+        warning and the request sent again (a service answers a repeated step from its cache, so it never
+        steps twice). Silence is classified: a timeout means hung; no reply while the subsystem's liveliness
+        token is gone means killed or disconnected; no reply while the router is lost means waiting for the
+        router (up to ``faults.reconnect`` seconds). Anything else is retried with backoff.
+        """
+        pending = dict(requests)
+        replies: dict[str, Any] = {}
+        attempt, outage = 0, None
+        policy = self.faults
+        while True:
+            t_sent = time.monotonic()
+            try:
+                if sent is not None:  # the first attempt went out already; any retry is sent anew
+                    handle, sent = sent, None
+                    raw = self.transport.collect(handle)
+                else:
+                    raw = self.transport.exchange(phase, {n: m if isinstance(m, bytes) else encode(m)
+                                                          for n, m in pending.items()})
+                silent: dict[str, str] = {}
+            except SubsystemUnavailable as exc:
+                if not exc.missing:
+                    raise
+                raw, silent = exc.replies, dict(exc.missing)
+            self.round_trips += 1
+            for name, data in raw.items():
+                msg = self.read_reply(name, data, phase, step)
+                if msg is None:
+                    silent[name] = "stale"
+                else:
+                    replies[name] = msg
+                    pending.pop(name)
+            if not pending:
+                if outage is not None:
+                    self._note_interruption(step, phase, "router", time.monotonic() - outage)
+                return replies
+            hung = [n for n, why in silent.items() if why == "timeout"]
+            if hung:
+                raise SubsystemUnavailable(
+                    f"subsystem {hung[0]} did not answer the {phase} request within {self._timeout():g} s: it "
+                    "is hung or overloaded (if its steps are legitimately slow, raise --timeout)",
+                    subsystem=hung[0], step=step, code="timeout")
+            if not self._connected():
+                now = time.monotonic()
+                if outage is None:
+                    outage = now
+                    self.report(f"  lost the connection to the router at step {step}; waiting up to "
+                                f"{policy.reconnect:g} s for it to come back")
+                if now - outage > policy.reconnect:
+                    raise TransportError(f"lost the connection to the router during the {phase} request of step "
+                                         f"{step}, and it did not come back within {policy.reconnect:g} s")
+                time.sleep(0.1)
+                continue
+            attempt += 1
+            time.sleep(policy.backoff * 2 ** min(attempt, 6))
+            gone = [n for n in pending if not self._alive(n)]
+            if gone and (attempt >= 2 or outage is None):
+                waited = time.monotonic() - t_sent
+                # a lost router takes every token with it, and the session may not know it yet
+                time.sleep(policy.grace)
+                if not self._connected():
+                    continue
+                if all(self._resume(n, phase, step) for n in gone):
+                    attempt = 0
+                    continue
+                again = " again, after it was brought back at this step" if (gone[0], step) in self._resumed else ""
+                raise SubsystemUnavailable(
+                    f"subsystem {gone[0]} is gone{again}: no reply to the {phase} request (after {waited:.2f} s) and "
+                    "its liveliness token was lost (process killed, crashed, hung past its lease, or disconnected)",
+                    subsystem=gone[0], step=step, code="gone")
+            if attempt > policy.retries:
+                name = next(iter(pending))
+                raise SubsystemUnavailable(f"subsystem {name} did not answer the {phase} request after "
+                                           f"{policy.retries + 1} attempts", subsystem=name, step=step)
+
+    def read_reply(self, name: str, data: bytes, phase: str, step: int | None) -> Any:
+        """Decode one reply; None (with a warning) for a reply to another run or step."""
+        try:
+            msg = decode(data)
+        except ProtocolError as exc:
+            raise SubsystemError(f"subsystem {name} sent an unreadable {phase} reply: {exc}",
+                                 subsystem=name, step=step, code="malformed") from exc
+        if isinstance(msg, ErrorReply):
+            raise SubsystemError(f"subsystem {name} refused the {phase} request: {msg.message}",
+                                 subsystem=name, step=step, code=msg.code)
+        got = msg.step if hasattr(msg, "step") else getattr(msg, "state", None)
+        if msg.run_id != self.run_id or (step is not None and got is not None and got != step):
+            log.warning("discarded a %s reply of subsystem %s for run %r step %s (expected run %r step %s)",
+                        phase, name, msg.run_id, got, self.run_id, step)
+            return None
+        return msg
+
+    def _resume(self, name: str, phase: str, step: int | None) -> bool:
+        """Bring back a lost subsystem that keeps checkpoints: wait for it (restart it if we started it),
+        describe it again and restore the state the pending request expects (``step``: a step request for
+        step k and a z-query at state k both expect state k). False if it cannot be."""
+        desc = self.descriptions.get(name)
+        if desc is None or not desc.capabilities.checkpoints or self.faults.resume <= 0:
+            return False
+        state = step if phase in ("step", "top") else None
+        if state is None:
+            return False
+        if (name, state) in self._resumed:  # restored here once and lost again: it fails at this step
+            self.report(f"  subsystem {name} was lost again at step {step} after it was brought back there; "
+                        "not resuming it a second time")
+            return False
+        self._resumed.add((name, state))
+        t0 = time.monotonic()
+        self.report(f"  subsystem {name} was lost at step {step}; it keeps checkpoints, so waiting up to "
+                    f"{self.faults.resume:g} s for it to come back")
+        if self.restart is not None:
+            self.restart(name)
+        while time.monotonic() - t0 < self.faults.resume:
+            if not self._alive(name):
+                time.sleep(0.05)
+                continue
+            try:
+                again = decode(self.transport.exchange("describe", {name: encode(DescribeRequest(
+                    run_id=self.run_id, subsystem=name, parameters=self.parameters.get(name, {})))})[name])
+                if not isinstance(again, DescribeReply) or again.inputs != desc.inputs or \
+                        again.outputs != desc.outputs:
+                    raise SubsystemError(f"subsystem {name} came back with other ports; cannot resume the run",
+                                         subsystem=name, step=step, code="changed")
+                back = decode(self.transport.exchange("restore", {name: encode(RestoreRequest(
+                    run_id=self.run_id, state=state))})[name])
+            except SubsystemUnavailable:
+                time.sleep(0.1)  # routable a moment after its token appears
+                continue
+            if isinstance(back, ErrorReply):
+                raise SubsystemError(f"subsystem {name} came back but could not restore state {state}: "
+                                     f"{back.message}", subsystem=name, step=step, code=back.code)
+            self.round_trips += 2
+            self._note_interruption(step, phase, f"subsystem {name}", time.monotonic() - t0)
+            return True
+        return False
+
+    def _note_interruption(self, step: int | None, phase: str, cause: str, seconds: float) -> None:
+        self.interruptions.append({"step": step, "phase": phase, "cause": cause, "seconds": round(seconds, 3)})
+        what = "the router is back" if cause == "router" else f"{cause} is back and restored"
+        self.report(f"  {what} after {seconds:.2f} s; continuing at step {step}")
+
+    def _connected(self) -> bool:
+        return bool(getattr(self.transport, "connected", lambda: True)())
+
+    def _alive(self, name: str) -> bool:
+        return bool(getattr(self.transport, "alive", lambda n: True)(name))
+
+    def _timeout(self) -> float:
+        return float(getattr(self.transport, "timeout", 0.0))
+
