@@ -7,7 +7,6 @@ at the trial inputs it asks for.
 
 from __future__ import annotations
 
-import functools
 import logging
 import math
 import time
@@ -32,7 +31,7 @@ from ..errors import (
     SingularJacobianError,
     SubsystemError,
 )
-from ..numerics import chebyshev, fd_steps, multirate_update, multirate_update_scalar
+from ..numerics import fd_steps, multirate_update, multirate_update_scalar
 from ..numerics.control import StepRecord, diagnose, growing
 from ..protocol import (
     DescribeReply,
@@ -42,7 +41,6 @@ from ..protocol import (
     StepRequest,
     TopReply,
     TopRequest,
-    WindowFit,
     decode,
     encode,
     pack,
@@ -52,7 +50,7 @@ from .coupling import Coupling, Pass, coupling_problems, make_coupling, stabilit
 from .exchange import Exchange, FaultPolicy
 from .plan import Plan, SubsystemPlan, compile_plan
 from .results import ResultsWriter, RunSummary, write_summary
-from .zquery import absorb, check_finite, stencil
+from .zquery import Windows, absorb, check_finite, stencil
 
 __all__ = ["Coordinator", "FaultPolicy", "Monitor", "new_run_id"]
 
@@ -280,7 +278,7 @@ class Coordinator:
             wall_s=time.perf_counter() - t_start, loop_s=loop_s,
             steps_per_s=done / loop_s if loop_s > 0 else math.nan,
             round_trips=round_trips, round_trips_per_step=round_trips / max(done, 1),
-            window_fallbacks=loop.fallbacks if loop is not None else 0,
+            window_fallbacks=loop.win.fallbacks if loop is not None else 0,
             coupling=coupling.name, coupling_order=coupling.order,
             coupling_passes_per_step=coupling.passes / max(done, 1) if done else math.nan,
             coupling_unconverged_steps=coupling.unconverged, coupling_max_defect=coupling.max_defect,
@@ -301,10 +299,6 @@ class Coordinator:
 def _at_pass(attempt: int) -> str:
     """", pass 3" for the fourth pass of an iterated step (passes counted from 0: the first is no repeat)."""
     return f", pass {attempt + 1}" if attempt else ""
-
-
-# |d y^(q) / d theta| at or below this times max(1, |y^(q)|) is round-off of a window series.
-_GRAD_NOISE = 256 * np.finfo(float).eps
 
 
 def _finite_or_none(v: float) -> float | None:
@@ -328,26 +322,6 @@ class _Stats:
         if t >= self.t_late - 1e-12:
             self.late_g = sg if math.isnan(self.late_g) else max(self.late_g, sg)
             self.late_s = ss if math.isnan(self.late_s) else max(self.late_s, ss)
-
-
-@dataclass(slots=True)
-class _Window:
-    """A subsystem's y^(q) over z in center +- half (its boundary columns), as Chebyshev coefficients.
-
-    For a subsystem whose inputs also take linked outputs (ordinary links), the window's further axes are
-    those outputs (their values at the new state, not known when the step was sent): ``center`` and
-    ``half`` then hold the z columns followed by the linked outputs. A window fitted once they are known
-    has no such axes and holds for those values only (``fixed_y``).
-    """
-
-    coeffs: FloatArray  # (n_out, d + 1, ...)
-    center: FloatArray
-    half: FloatArray
-    # one boundary variable: the same window on Python floats (one coefficient list per output)
-    series: tuple[list[float], ...] = ()
-    c0: float = 0.0
-    h0: float = 1.0
-    fixed_y: FloatArray | None = None  # the linked outputs a window without their axes holds for
 
 
 @dataclass(slots=True)
@@ -396,40 +370,16 @@ class _Loop:
         self.g = np.zeros(len(plan.boundary))
         for sp in plan.subsystems:
             self._check_finite(self.d[sp.d_slice], sp, "its initial derivatives", 0)
-        # window form: which subsystems can get one (inputs from z alone, at most 8 boundary variables)
-        self.window_mode = settings.zquery == "window"
-        self.window_tol, self.window_samples = settings.window_tol, settings.window_max_samples
-        self.window_growth = settings.window_growth
-        # inputs linked to outputs of order >= 1 (which do not depend on z at the new state) get axes for them
-        self.ycols = {sp.name: np.flatnonzero(np.any(sp.Gy != 0, axis=0)) for sp in plan.subsystems}
-        self.windowed = [sp for sp in self.queried if self.window_mode
-                         and 1 <= len(sp.fd_columns) + len(self.ycols[sp.name]) <= 8
-                         and bool(np.all(plan.orders[self.ycols[sp.name]] >= 1))]
-        self.linked_windows = any(len(self.ycols[sp.name]) for sp in self.windowed)
-        self.recent_dy: list[FloatArray] = []  # |y_(k+1) - its prediction| of the last steps
-        self.y_pred: FloatArray | None = None
-        # fixed for the run: who gets a window, and who evaluates y^(q) at z_k in its step reply
-        self.windowed_names = {sp.name for sp in self.windowed}
-        self.early_names = {sp.name for sp in self.queried if not np.any(sp.Gy) and sp.name not in self.windowed_names}
-        self.windows: dict[str, _Window] = {}
-        self.degree: dict[str, int] = {}  # where each subsystem's next window fit starts
-        # one boundary variable and every queried subsystem windowed: the fast loop runs on Python floats
-        self.scalar = len(plan.boundary) == 1 and bool(self.windowed) and len(self.windowed) == len(self.queried) \
-            and not self.linked_windows
-        self.sz = float(self.maps.Sz[0, 0]) if self.scalar else 0.0
-        self.scalar_terms = [(sp, self.maps.St[0, sp.out_slice].tolist()) for sp in self.windowed] \
-            if self.scalar else []
-        self.scalar_last: list[tuple[slice, list[float], list[float]]] = []  # T and dT/dz at the last trial z
-        self.scalar_grad: list[tuple[slice, list[float], list[float]]] = []  # ... at the last one with dT/dz
-        self.cols = {sp.name: np.asarray(sp.fd_columns, dtype=np.intp) for sp in plan.subsystems}
-        self.recent_dz: list[FloatArray] = []
+        # the window form's state (empty in the exact form); fixed for the run: who gets a window, and who
+        # evaluates y^(q) at the fast loop's start in its step reply
+        self.win = Windows(plan, settings, self.dt, self.queried)
+        self.windowed_names = self.win.names
+        self.early_names = {sp.name for sp in self.queried if not np.any(sp.Gy) and sp.name not in self.win.names}
+        self.scalar = self.win.scalar  # the fast loop on Python floats
         self.moved: FloatArray | None = None  # the largest |z_(k+1) - start| over the passes of this step
         self.last_res: Any = None
         self.last_saturated = False
         self.replies: dict[str, Any] = {}  # the step replies of the last pass
-        self.cap = np.full(len(plan.boundary), self.n * self.eps0)  # widest window that fitted lately
-        self.narrowed = False  # whether some cap is below n * eps0
-        self.fallbacks = 0
         self.last_dTdz: FloatArray | None = None
         self.history: list[StepRecord] = []
         self.diverge_window, self.diverge_growth = settings.diverge_window, settings.diverge_growth
@@ -490,10 +440,10 @@ class _Loop:
         if not targets:
             return dTdz
         windowed = self.windowed_names if rewindow else set()
-        w = self._halfwidths(z) if windowed else None
+        w = self.win.halfwidths(z) if windowed else None
         requests = {sp.name: pack(TopRequest, run_id=self.co.run_id, state=self.state,
                                   points=self._stencil(sp, z, y, jacobian, h), jacobian=jacobian and sp.analytic,
-                                  window=self._window_spec(sp, self._inputs(sp, z, y), w)
+                                  window=self.win.spec(sp, self._inputs(sp, z, y), w)
                                   if sp.name in windowed and len(sp.fd_columns) else None)
                     for sp in targets}
         replies = self.exchange("top", requests, self.state)
@@ -502,161 +452,16 @@ class _Loop:
             self._absorb(sp, rep.top, rep.jacobian, jacobian, h, dTdz, self.state)
             if sp.name in windowed and len(sp.fd_columns):
                 assert w is not None
-                self._take_window(sp, rep.window, z, w, self.state, fixed_y=y)  # y is known by now
+                self.win.take(sp, rep.window, z, w, self.state, fixed_y=y)  # y is known by now
         return dTdz
-
-    # window form ------------------------------------------------------------------------------------
-    def _halfwidths(self, z: FloatArray) -> FloatArray:
-        """Half-width of the window per boundary variable: the reachable n*eps0, or less after calm steps."""
-        reach = np.full(len(z), self.n * self.eps0)
-        w = reach
-        if self.recent_dz:
-            moved = functools.reduce(np.maximum, self.recent_dz)  # |z_(j+1) - z_j| of the last steps
-            floor = 1e-6 * np.maximum(1.0, np.abs(z))
-            w = np.minimum(reach, np.maximum(self.window_growth * moved, floor))
-        return np.minimum(w, self.cap) if self.narrowed else w
-
-    def _predicted_outputs(self, attempt: int) -> FloatArray:
-        """y_(k+1) as predicted when step k is sent: y_k + dt y'_k (on a repeated pass, the last pass's y)."""
-        if attempt > 0:
-            return self.y.copy()
-        rate = np.where(self.plan.orders >= 2, self.d[np.minimum(self.y_from_d + 1, max(len(self.d) - 1, 0))],
-                        self.T) if self.d.size else self.T
-        return self.y + self.dt * np.where(self.plan.orders >= 1, rate, 0.0)
-
-    def _y_halfwidths(self, y: FloatArray) -> FloatArray:
-        """Half-width of the windows along each linked output: a few times the recent prediction errors."""
-        floor = 1e-6 * np.maximum(1.0, np.abs(y))
-        if not self.recent_dy:
-            return np.maximum(self.dt * np.abs(y - self.y), floor)  # the predicted change itself
-        return np.maximum(self.window_growth * functools.reduce(np.maximum, self.recent_dy), floor)
-
-    def _window_spec(self, sp: SubsystemPlan, u: FloatArray, w: FloatArray, wy: FloatArray | None = None
-                     ) -> dict[str, Any]:
-        """The fields of a :class:`WindowSpec` around inputs ``u`` with half-widths ``w`` (for ``pack``), and
-        ``wy`` along the linked outputs of ``sp`` (when they are not known yet)."""
-        axes = [(sp.Gz[:, col] * w[col]).tolist() for col in sp.fd_columns]
-        if wy is not None:
-            axes += [(sp.Gy[:, j] * wy[j]).tolist() for j in self.ycols[sp.name]]
-        return {"center": u.tolist(), "axes": axes, "tol": self.window_tol, "max_samples": self.window_samples,
-                "degree": self.degree.get(sp.name, chebyshev.START_DEGREE)}
-
-    def _take_window(self, sp: SubsystemPlan, fit: WindowFit | None, z: FloatArray, w: FloatArray,
-                     step: int, yc: FloatArray | None = None, wy: FloatArray | None = None,
-                     fixed_y: FloatArray | None = None) -> bool:
-        """Keep a converged window of subsystem ``sp``; False when it must be queried exactly instead.
-
-        ``yc`` and ``wy``: the window also spans the linked outputs of ``sp`` (centers, half-widths);
-        ``fixed_y``: it holds for these values of them only."""
-        self.windows.pop(sp.name, None)
-        cols = self.cols[sp.name]
-        ycols = self.ycols[sp.name]
-        spans_y = yc is not None and wy is not None and len(ycols) > 0
-        if fit is None or not fit.converged:
-            # too wide for the sample budget (or a pole inside): narrower windows from now on
-            self.cap[cols] = np.minimum(self.cap[cols], w[cols] / 2)
-            self.narrowed = True
-            return False
-        if self.narrowed:  # a converged fit: let the windows widen again, up to the reachable n * eps0
-            self.cap[cols] = np.minimum(self.n * self.eps0, 2.0 * self.cap[cols])
-            self.narrowed = bool((self.cap < self.n * self.eps0).any())
-        shape = (len(sp.outputs), *((fit.degree + 1,) * (len(cols) + (len(ycols) if spans_y else 0))))
-        values = fit.coefficients
-        if len(values) != math.prod(shape):
-            raise SubsystemError(f"subsystem {sp.name} returned {len(values)} window coefficients, expected "
-                                 f"{math.prod(shape)}", subsystem=sp.name, step=step, code="bad_size")
-        coeffs = np.asarray(values, dtype=float)
-        if not all(map(math.isfinite, values)):
-            self._check_finite(coeffs, sp, "the window series of y^(q)", step)
-        coeffs = coeffs.reshape(shape)
-        self.degree[sp.name] = chebyshev.next_start_degree(coeffs, self.window_tol)
-        if spans_y:
-            assert yc is not None and wy is not None
-            self.windows[sp.name] = _Window(coeffs, np.concatenate([z[cols], yc[ycols]]),
-                                            np.concatenate([w[cols], wy[ycols]]))
-        elif len(cols) == 1 and not len(ycols):
-            self.windows[sp.name] = _Window(coeffs, z[cols], w[cols], tuple(coeffs.tolist()), float(z[cols[0]]),
-                                            float(w[cols[0]]))
-        else:
-            self.windows[sp.name] = _Window(coeffs, z[cols], w[cols],
-                                            fixed_y=fixed_y[ycols].copy() if fixed_y is not None and len(ycols)
-                                            else None)
-        return True
-
-    def _scalar_s(self, zeta: float, s_free: float) -> tuple[float, float] | None:
-        """s and J = ds/dz at z = zeta from the windows (one boundary variable), on floats; None if zeta lies
-        outside a window. The top values at zeta are kept in ``scalar_last`` (T is set from them by
-        :meth:`_commit_scalar`, once, after the fast loop)."""
-        s, J = s_free + self.sz * zeta, self.sz
-        last = []
-        for sp, weights in self.scalar_terms:
-            win = self.windows.get(sp.name)
-            if win is None:
-                return None
-            theta = (zeta - win.c0) / win.h0
-            if abs(theta) > 1.0 + 1e-12:
-                return None
-            theta = min(1.0, max(-1.0, theta))
-            values, slopes = [], []
-            for weight, series in zip(weights, win.series):
-                value, slope = chebyshev.evaluate_scalar(series, theta)
-                if abs(slope) <= _GRAD_NOISE * max(1.0, abs(value)):
-                    slope = 0.0  # round-off of the series: y^(q) does not depend on z (see _from_window)
-                slope /= win.h0
-                s += weight * value
-                J += weight * slope
-                values.append(value)
-                slopes.append(slope)
-            last.append((sp.out_slice, values, slopes))
-        self.scalar_last = last
-        return s, J
-
-    def _commit_scalar(self) -> None:
-        """Set T to the top values of the last :meth:`_scalar_s`."""
-        for sl, values, _ in self.scalar_last:
-            self.T[sl] = values
-        self.scalar_last = []
-
-    def _scalar_dTdz(self) -> FloatArray:
-        """dT/dz (m, 1) of the last evaluation (for naming the culprits of a singular J)."""
-        dTdz = np.zeros((len(self.T), 1))
-        for sl, _, slopes in self.scalar_grad:
-            dTdz[sl, 0] = slopes
-        return dTdz
-
-    def _from_window(self, sp: SubsystemPlan, z: FloatArray, dTdz: FloatArray | None, y: FloatArray) -> bool:
-        """T (and dT/dz) of ``sp`` at z (and the linked outputs y) from its window; False if they lie outside it."""
-        win = self.windows.get(sp.name)
-        if win is None:
-            return False
-        cols = self.cols[sp.name]
-        ycols = self.ycols[sp.name]
-        if len(ycols) and win.fixed_y is None:
-            theta = (np.concatenate([z[cols], y[ycols]]) - win.center) / win.half
-        else:
-            if win.fixed_y is not None and not np.array_equal(win.fixed_y, y[ycols]):
-                return False
-            theta = (z[cols] - win.center) / win.half
-        if float(np.abs(theta).max()) > 1.0 + 1e-12:
-            return False
-        value, grad = chebyshev.evaluate(win.coeffs, theta)
-        self.T[sp.out_slice] = value
-        if dTdz is not None:
-            # a gradient at round-off of the values is a y^(q) that does not depend on z: make it 0, so
-            # that a singular J is seen as such and not inverted as noise
-            grad[np.abs(grad) <= _GRAD_NOISE * np.maximum(1.0, np.abs(value))[:, None]] = 0.0
-            block = np.zeros((len(sp.outputs), len(z)))
-            block[:, cols] = grad[:, : len(cols)] / win.half[: len(cols)]
-            dTdz[sp.out_slice] = block
-        return True
 
     def _values_at(self, z: FloatArray, jacobian: bool, y: FloatArray) -> FloatArray | None:
         """T (and dT/dz) at z: from windows where z lies inside them, one exact round trip for the rest."""
         dTdz = np.zeros((len(self.T), len(z))) if jacobian else None
-        exact = [sp for sp in self.queried if not self._from_window(sp, z, dTdz, y)]
+        exact = [sp for sp in self.queried if not self.win.evaluate(sp, z, self.T, dTdz, y)]
         if exact:
-            if self.windows:
-                self.fallbacks += 1
+            if self.win.windows:
+                self.win.fallbacks += 1
             got = self._query(z, jacobian, y, exact, rewindow=True)
             if dTdz is not None and got is not None:
                 for sp in exact:
@@ -683,10 +488,10 @@ class _Loop:
         windowed, early = self.windowed_names, self.early_names
         start = z if ps.start is None else ps.start
         h = fd_steps(start, self.fd) if early else start  # (placeholders: no stencil is asked for ...)
-        w = self._halfwidths(start) if windowed else start  # (... or no window)
-        if self.linked_windows:  # windows over linked outputs: around their predicted values at the new state
-            yc = self.y_pred = self._predicted_outputs(ps.attempt)
-            wy = self._y_halfwidths(yc)
+        w = self.win.halfwidths(start) if windowed else start  # (... or no window)
+        if self.win.linked:  # windows over linked outputs: around their predicted values at the new state
+            yc = self.win.y_pred = self.y.copy() if ps.attempt else self.win.predicted_outputs(self.y, self.d, self.T)
+            wy = self.win.y_halfwidths(yc, self.y)
         else:
             yc = wy = y
         requests = {}
@@ -710,9 +515,9 @@ class _Loop:
     def _step_window(self, sp: SubsystemPlan, u: FloatArray, start: FloatArray, z: FloatArray, y: FloatArray,
                      w: FloatArray, yc: FloatArray, wy: FloatArray) -> dict[str, Any]:
         """The window of a step request: around the fast loop's start (and the predicted linked outputs)."""
-        if len(self.ycols[sp.name]):
-            return self._window_spec(sp, self._inputs(sp, start, yc), w, wy)
-        return self._window_spec(sp, u if start is z else self._inputs(sp, start, y), w)
+        if len(self.win.ycols[sp.name]):
+            return self.win.spec(sp, self._inputs(sp, start, yc), w, wy)
+        return self.win.spec(sp, u if start is z else self._inputs(sp, start, y), w)
 
     def complete(self, k: int, z: FloatArray, sent: _Sent) -> tuple[FloatArray, float]:
         """Collect the replies of step k, then point B: n fast iterations from the pass's start (z_k when
@@ -740,7 +545,7 @@ class _Loop:
         # B: s and J at (x_{k+1}, z_k), then n fast iterations
         # those not answered at z_k by the step reply (no window, or one that did not fit) are queried exactly
         later = [sp for sp in self.queried if sp.name not in early and not (
-            sp.name in windowed and self._take_window(sp, replies[sp.name].window, z, w, k, sent.yc, sent.wy))]
+            sp.name in windowed and self.win.take(sp, replies[sp.name].window, z, w, k, sent.yc, sent.wy))]
         y_links = self._outputs()
         if self.scalar and not later:
             return self._step_scalar(k, z, y_links)
@@ -750,12 +555,12 @@ class _Loop:
             if sp.name in early:
                 rep = replies[sp.name]
                 self._absorb(sp, rep.top, rep.jacobian, True, h, dTdz, k)
-            elif sp.name not in late_names and not self._from_window(sp, z, dTdz, y_links):
+            elif sp.name not in late_names and not self.win.evaluate(sp, z, self.T, dTdz, y_links):
                 late_names.add(sp.name)  # the linked outputs came out beyond the window's reach along them
                 later.append(sp)
         if later:
             if windowed:
-                self.fallbacks += 1
+                self.win.fallbacks += 1
             late = self._query(z, True, y_links, later, rewindow=True)
             assert late is not None
             for sp in later:
@@ -808,12 +613,13 @@ class _Loop:
         """Point B for one boundary variable with every window in hand: the fast loop on floats."""
         s_free = float(self.maps.s_free(self.d)[0])
         z0 = float(z[0])
-        at_zk = self._scalar_s(z0, s_free)
+        win = self.win
+        at_zk = win.scalar_s(z0, s_free)
         assert at_zk is not None  # z_k is the center of every window just taken
         s, J = at_zk
-        self.scalar_grad = self.scalar_last
+        win.scalar_grad = win.scalar_last
         if not math.isfinite(s) or abs(s) > self.s_limit:
-            self._commit_scalar()
+            win.commit_scalar(self.T)
             who, share = self._largest_share_of_s()
             raise DivergenceError(f"|s| = {abs(s):.3g} at z_k exceeds the bound {self.s_limit:g}; the largest "
                                   f"share comes from subsystem {who} ({share:.3g})", step=k, subsystem=who)
@@ -821,17 +627,17 @@ class _Loop:
         St, Sz = self.maps.St, self.maps.Sz
 
         def oracle(zeta: float, jacobian: bool) -> tuple[float, float | None]:
-            got = self._scalar_s(zeta, s_free)
+            got = win.scalar_s(zeta, s_free)
             if got is not None:
                 if jacobian:
-                    self.scalar_grad = self.scalar_last
+                    win.scalar_grad = win.scalar_last
                 return got
             # outside a window: one exact round trip (with new windows), as the array form does; it sets T
-            self.scalar_last = []
+            win.scalar_last = []
             zv = np.array([zeta])
             d = self._values_at(zv, jacobian, y_links)
             if d is not None:
-                self.scalar_grad = [(sp.out_slice, [], d[sp.out_slice, 0].tolist()) for sp in self.queried]
+                win.scalar_grad = [(sp.out_slice, [], d[sp.out_slice, 0].tolist()) for sp in self.queried]
             value = float((free + St @ self.T + Sz @ zv)[0])
             return value, (float(self.maps.jacobian(d)[0, 0]) if d is not None else None)
 
@@ -839,9 +645,9 @@ class _Loop:
             try:
                 return multirate_update_scalar(z0, s, J, oracle, self.n, self.eps0, self.s_limit)
             finally:
-                self._commit_scalar()  # T at the last trial z, also for the messages of a failure
+                win.commit_scalar(self.T)  # T at the last trial z, also for the messages of a failure
 
-        return self._finish(k, z, self._fast_loop(k, run, self._scalar_dTdz))
+        return self._finish(k, z, self._fast_loop(k, run, lambda: win.scalar_dTdz(len(self.T))))
 
     def _finish(self, k: int, z: FloatArray, res: Any) -> tuple[FloatArray, float]:
         """After the fast loop of a pass: the new s, g and y."""
@@ -859,10 +665,8 @@ class _Loop:
         divergence monitor looks at the step."""
         res = self.last_res
         assert res is not None and self.moved is not None
-        self.recent_dz = [*self.recent_dz[-2:], self.moved]
+        self.win.learn(self.moved, self.y)
         self.moved = None
-        if self.y_pred is not None:
-            self.recent_dy = [*self.recent_dy[-2:], np.abs(self.y - self.y_pred)]
         self.history.append(StepRecord(s=float(np.abs(res.s).max()), saturated=res.saturated / self.n,
                                        remnant=res.remnant, jacobian=res.jacobian))
         del self.history[:-200]
