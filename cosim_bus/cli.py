@@ -338,9 +338,8 @@ def cmd_fmu(args: argparse.Namespace) -> int:
 def cmd_describe(args: argparse.Namespace) -> int:
     import json
 
-    from .runtime.junctions import render
     from .runtime.local import memory_coordinator
-    from .runtime.preflight import describe_system
+    from .runtime.preflight import describe_system, render
 
     system = load_system(args.system, args.set)
     try:
