@@ -490,8 +490,11 @@ class _Loop:
         h = fd_steps(start, self.fd) if early else start  # (placeholders: no stencil is asked for ...)
         w = self.win.halfwidths(start) if windowed else start  # (... or no window)
         if self.win.linked:  # windows over linked outputs: around their predicted values at the new state
-            yc = self.win.y_pred = self.y.copy() if ps.attempt else self.win.predicted_outputs(self.y, self.d, self.T)
-            wy = self.win.y_halfwidths(yc, self.y)
+            if ps.attempt:  # a repeated pass: around the last pass's outputs, as wide as the first pass's
+                yc, wy = self.y.copy(), self.win.wy_first
+            else:
+                yc = self.win.y_pred = self.win.predicted_outputs(self.y, self.d, self.T)
+                wy = self.win.wy_first = self.win.y_halfwidths(yc, self.y)
         else:
             yc = wy = y
         requests = {}

@@ -169,7 +169,8 @@ class Windows:
         self.narrowed = False  # whether some cap is below the reach
         self.recent_dz: list[FloatArray] = []  # |z_(k+1) - start| of the last steps
         self.recent_dy: list[FloatArray] = []  # |y_(k+1) - its prediction| of the last steps
-        self.y_pred: FloatArray | None = None
+        self.y_pred: FloatArray | None = None  # the first pass's prediction of the linked outputs
+        self.wy_first = np.zeros(len(plan.outputs))  # ... and the windows' half-widths along them
         self.fallbacks = 0  # round trips of exact z-queries made because a window did not serve
         # one boundary variable and every queried subsystem windowed (by z alone): the fast loop on floats
         self.scalar = len(plan.boundary) == 1 and bool(self.windowed) and len(self.windowed) == len(queried) \

@@ -26,7 +26,6 @@ the coupling), the observed order between consecutive dts, and the passes per st
 
 from __future__ import annotations
 
-import json
 import math
 import sys
 from collections.abc import Sequence
@@ -146,132 +145,35 @@ def markdown(table: dict[str, Any]) -> str:
 
 # -- coupling forms ----------------------------------------------------------------------------------------
 #: (integrator, coupling form, coupling order) of the coupling table
-COUPLING_FORMS: tuple[tuple[str, str, int], ...] = (
-    ("heun", "hold", 0), ("heun", "extrapolate", 1), ("heun", "iterate", 1), ("heun", "iterate", 2),
-    ("rk4", "hold", 0), ("rk4", "extrapolate", 1), ("rk4", "iterate", 1), ("rk4", "iterate", 2),
-)
+COUPLING_FORMS = compare.COUPLING_FORMS
 COUPLING_DTS = (0.01, 0.005, 0.0025)
 COUPLING_T_END = 2.0
 COUPLING_SUBSTEPS = 4  # in every body (the load's default is 1)
 COUPLING_KEY = "A.x"
 
 
-class FixedStep:
-    """``method`` of cosim_bus.integrators on the index-reduced x' = f(t, x) (full knowledge), with the macro
-    step dt and ``substeps`` steps per macro step, as the bodies take them; ``sol(t)`` gives the states on
-    its grid, so :meth:`Reference.columns` reads it as it reads the Radau solution."""
-
-    def __init__(self, rhs, x0: np.ndarray, method: str, dt: float, t_end: float, substeps: int) -> None:
-        from cosim_bus import integrators
-
-        step = integrators.get_integrator(method)
-        x, X = np.asarray(x0, dtype=float), [np.asarray(x0, dtype=float)]
-        for k in range(round(t_end / dt)):
-            x = integrators.substeps(step, rhs, k * dt, x, dt, substeps)
-            X.append(x)
-        self.dt, self.X = dt, np.array(X).T
-
-    def sol(self, t: np.ndarray) -> np.ndarray:
-        return self.X[:, np.rint(np.asarray(t) / self.dt).astype(int)]
-
-
 def coupling_table(dts: Sequence[float] = COUPLING_DTS, forms: Sequence[tuple[str, str, int]] = COUPLING_FORMS,
                    t_end: float = COUPLING_T_END, work_dir: Path | None = None) -> dict[str, Any]:
     """Max |A.x - reference| per coupling form, integrator and dt, beside the same integrator applied
     monolithically to the index-reduced reference (same dt and substeps); observed orders between
-    consecutive dts; passes per step."""
-    params = compare.system_parameters(SYSTEM)
-    stepped = [n for n, p in params.items() if "integrator" in p]
+    consecutive dts; passes per step. Every body takes the row's integrator and COUPLING_SUBSTEPS."""
     ref = Reference()
-    x0 = np.zeros(2 * ref.n + 2)
-    at = ref.columns(ref.solve(t_end))
-    key = COUPLING_KEY
-    mono: dict[tuple[str, float], float] = {}
-    rows: list[dict[str, Any]] = []
-    for integ, coupling, order in forms:
-        for dt in dts:
-            if (integ, dt) not in mono:
-                grid = FixedStep(ref.rhs, x0, integ, dt, t_end, COUPLING_SUBSTEPS)
-                t = np.arange(grid.X.shape[1]) * dt
-                mono[integ, dt] = float(np.max(np.abs(ref.columns(grid)(t)[key] - at(t)[key])))
-            sets = [f"run.dt={dt}", f"run.t_end={t_end}", f"coordinator.coupling={coupling}",
-                    *([f"coordinator.coupling_order={order}"] if order else []),
-                    *(f"subsystem.{n}.parameters.integrator={integ}" for n in stepped),
-                    *(f"subsystem.{n}.parameters.substeps={COUPLING_SUBSTEPS}" for n in stepped)]
-            s, cols = compare.run(SYSTEM, sets, work_dir)
-            e = np.abs(cols[key] - at(cols["t"])[key])
-            err, late = float(np.max(e)), float(np.max(e[cols["t"] >= cols["t"][-1] / 2 - 1e-12]))
-            rows.append({"integrator": integ, "coupling": coupling, "order": order, "dt": dt, "status": s.status,
-                         "steps": s.steps, "err": err, "late_err": late, "monolithic_err": mono[integ, dt],
-                         "ratio": err / mono[integ, dt], "passes_per_step": s.coupling_passes_per_step,
-                         "unconverged_steps": s.coupling_unconverged_steps, "max_defect": s.coupling_max_defect,
-                         "round_trips_per_step": s.round_trips_per_step})
-    add_coupling_orders(rows)
-    return {"setup": {"system": SYSTEM.name, "key": key, "t_end": t_end, "substeps": COUPLING_SUBSTEPS,
-                      "integrated": stepped, "zquery": "window", "transport": "memory",
-                      "monolithic": "the same integrator on the index-reduced reference, same dt and substeps"},
-            "rows": rows}
+    return compare.coupling_table(SYSTEM, ref, np.zeros(2 * ref.n + 2), COUPLING_KEY, forms, dts, t_end,
+                                  substeps=COUPLING_SUBSTEPS, work_dir=work_dir)
 
 
-def add_coupling_orders(rows: Sequence[dict[str, Any]]) -> None:
-    """``observed_order`` (of ``err``) and ``late_order`` (of ``late_err``, the max over the second half of the
-    run) of each row against the next finer dt of its (integrator, coupling, order)."""
-    for r in rows:
-        finer = [x for x in rows if (x["integrator"], x["coupling"], x["order"]) ==
-                 (r["integrator"], r["coupling"], r["order"]) and x["dt"] < r["dt"]]
-        if finer and r["status"] == "completed":
-            f = max(finer, key=lambda x: x["dt"])
-            if f["status"] == "completed":
-                r["observed_order"] = compare.order(r["err"], f["err"], r["dt"] / f["dt"])
-                r["late_order"] = compare.order(r["late_err"], f["late_err"], r["dt"] / f["dt"])
-
-
-def _span(rows: Sequence[dict[str, Any]], key: str) -> str:
-    """min-max of ``key`` over the rows that have it."""
-    v = [r[key] for r in rows if key in r]
-    return f"{min(v):.2f}-{max(v):.2f}" if v else ""
-
-
-def coupling_markdown(table: dict[str, Any]) -> str:
-    """One row per integrator and form, the dts side by side: max error (times the monolithic error), the
-    observed orders (of the max error, and of the max error over the second half of the run), passes per
-    step, and the steps kept unsettled (iterate) at each dt."""
-    dts = sorted({r["dt"] for r in table["rows"]}, reverse=True)
-    lines = ["| integrator | coupling | " + " | ".join(f"err dt={dt:g} (x mono)" for dt in dts) +
-             " | order | late order | passes/step | unsettled steps |",
-             "|---|---|" + "---|" * len(dts) + "---|---|---|---|"]
-    for integ, form, order in dict.fromkeys((r["integrator"], r["coupling"], r["order"]) for r in table["rows"]):
-        sel = sorted((r for r in table["rows"] if (r["integrator"], r["coupling"], r["order"]) == (integ, form, order)),
-                     key=lambda r: -r["dt"])
-        cells = [f"{r['err']:.2e} ({r['ratio']:.3g})" + ("" if r["status"] == "completed" else f" {r['status']}")
-                 for r in sel]
-        spans = [_span(sel, k) for k in ("observed_order", "late_order", "passes_per_step")]
-        lines.append(f"| {integ} | {form if form == 'hold' else f'{form} {order}'} | " + " | ".join(cells) + " | "
-                     + " | ".join(spans) + " | " + "/".join(str(r["unconverged_steps"]) for r in sel) + " |")
-    mono = sorted({(r["integrator"], r["dt"], r["monolithic_err"]) for r in table["rows"]})
-    lines += ["", "monolithic (same integrator, full knowledge): " + "; ".join(
-        f"{i} dt={dt:g}: {e:.2e}" for i, dt, e in mono)]
-    return "\n".join(lines)
+def notes(table: dict[str, Any]) -> str:
+    """The reference's magnitudes and force balance, then the coupling table."""
+    r, coupling = table["reference"], table["coupling"]
+    return (f"\nreference: max|x| = {r['max_abs_x']:.3g} m, max|z| = " +
+            ", ".join(f"{k} {v:.3g} N" for k, v in r["max_abs_z"].items()) +
+            f"; force balance of the reference to {r['force_balance']:.1e} N\n"
+            f"\nCoupling forms (first {coupling['setup']['t_end']:g} s, max err of A.x; in brackets: times the "
+            "monolithic error):\n\n" + compare.coupling_markdown(coupling))
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = list(argv or [])
-    coupling = coupling_table()
-    if "--coupling" in args:
-        print(coupling_markdown(coupling))
-        return 0
-    table = accuracy_table()
-    table["coupling"] = coupling
-    JSON_PATH.write_text(json.dumps(table, indent=2) + "\n", encoding="utf-8")
-    print(markdown(table))
-    r = table["reference"]
-    print(f"\nreference: max|x| = {r['max_abs_x']:.3g} m, max|z| = " +
-          ", ".join(f"{k} {v:.3g} N" for k, v in r["max_abs_z"].items()) +
-          f"; force balance of the reference to {r['force_balance']:.1e} N")
-    print(f"\nCoupling forms (first {coupling['setup']['t_end']:g} s, max err of A.x; in brackets: times the "
-          "monolithic error):\n\n" + coupling_markdown(coupling))
-    print(f"\nwritten: {JSON_PATH}")
-    return 0
+    return compare.main(argv, JSON_PATH, coupling_table, accuracy_table, markdown, notes)
 
 
 if __name__ == "__main__":

@@ -77,17 +77,17 @@ def test_refrigeration_branch(tmp_path):
     acc = load_example("refrigeration")
     forms = (RK4_HOLD, RK4_ITERATE1, RK4_ITERATE2)
     vector = acc.coupling_table("vector", dts=(0.1, 0.05), t_end=5.0, forms=forms, work_dir=tmp_path)
-    # at the file's dt = 0.1 iterate keeps some steps of the start-up unsettled after coupling_max_passes
+    # at the file's dt = 0.1 iterate keeps the first step unsettled after coupling_max_passes
     completed(vector, unsettled_ok={(*RK4_ITERATE1, 0.1), (*RK4_ITERATE2, 0.1)})
     f = by_form(vector)
     assert 1.0 < f[RK4_HOLD][0.1]["observed_order"] < 1.5  # 1.24 (the start-up's error, first 5 s)
     assert f[RK4_ITERATE1][0.1]["observed_order"] > 1.5  # 1.84
     assert f[RK4_ITERATE2][0.1]["observed_order"] > 2.1  # 2.43
     assert f[RK4_ITERATE2][0.05]["err"] < f[RK4_HOLD][0.05]["err"] / 20  # / 49
-    assert f[RK4_ITERATE1][0.1]["unconverged_steps"] <= 30  # 12, all in the first 2 s
-    # many passes at this dt (8.1 and 6.5 for iterate 1, 6.9 and 5.1 for iterate 2), fewer at finer dts
-    assert all(r["passes_per_step"] < 10.0 for k in (RK4_ITERATE1, RK4_ITERATE2) for r in f[k].values())
-    assert f[RK4_ITERATE2][0.05]["passes_per_step"] < 7.0
+    assert all(f[k][0.1]["unconverged_steps"] <= 2 for k in (RK4_ITERATE1, RK4_ITERATE2))  # 1: the first step
+    # more passes at this dt (7.0 and 6.0 for iterate 1, 6.1 and 4.9 for iterate 2), fewer at finer dts
+    assert all(r["passes_per_step"] < 8.0 for k in (RK4_ITERATE1, RK4_ITERATE2) for r in f[k].values())
+    assert f[RK4_ITERATE2][0.05]["passes_per_step"] < 6.0
 
     # the reduced form (one boundary variable) is the same scheme: the same errors, to the iteration's tolerance
     reduced = acc.coupling_table("reduced", dts=(0.05,), t_end=5.0, forms=(RK4_ITERATE2,), work_dir=tmp_path)
