@@ -1,7 +1,9 @@
 """The ``cosim`` command line.
 
 Exit codes: 0 the run completed; 1 it diverged or failed (results so far are on disk); 2 the system
-file or the arguments are wrong (nothing ran).
+file or the arguments are wrong (nothing ran); 128 + the signal's number (143, 129) when SIGTERM or SIGHUP
+stopped ``cosim run`` or ``cosim coordinate`` (the summary says so; the completed steps are kept).
+``cosim serve``, ``cosim router`` and ``cosim watch`` stop cleanly on SIGTERM, SIGINT and SIGHUP (exit 0).
 """
 
 from __future__ import annotations
@@ -192,48 +194,136 @@ def _coupling_line(summary: Any) -> str:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    from .runtime.distributed import Stopped, StopSignals
+
     system = load_system(args.system, args.set)
     cfg = system.config
     out = Path(args.out) if args.out else Path("runs") / Path(args.system).stem
     progress = _ProgressLine(sys.stderr.isatty() and not args.quiet)
     say = (lambda line: None) if args.quiet else print
-    try:
-        if args.transport == "memory":
-            from .runtime.local import memory_coordinator
+    ready: list[Any] = []  # the coordinator, once it has handshaken, and the results.csv it found
 
-            co = memory_coordinator(system)
-            co.handshake()
-            say(f"cosim run {args.system}  (transport: memory, run {co.run_id})")
-            _prepare(co, cfg, args.quiet)
-            summary = co.run(out, progress)
-        else:
-            from .runtime.distributed import run_embedded
+    def on_ready(c: Any) -> None:
+        ready.extend((c, _mtime(out / "results.csv")))
+        _prepare(c, cfg, args.quiet)
 
-            say(f"cosim run {args.system}  (transport: zenoh, one process per subsystem)")
-            faults = FaultPolicy(reconnect=args.reconnect, resume=args.resume_wait)
-            co, summary = run_embedded(system, out, wait=args.wait, timeout=args.timeout, faults=faults,
-                                       progress=progress, group_by_source=args.group_by_source,
-                                       report=say, on_ready=lambda c: _prepare(c, cfg, args.quiet))
-    except ConfigError as exc:
-        raise ConfigError(exc.problems, source=args.system) from None
+    t0 = time.perf_counter()
+    with StopSignals() as signals:
+        try:
+            if args.transport == "memory":
+                from .runtime.local import memory_coordinator
+
+                co = memory_coordinator(system)
+                co.handshake()
+                say(f"cosim run {args.system}  (transport: memory, run {co.run_id})")
+                on_ready(co)
+                summary = co.run(out, progress)
+            else:
+                from .runtime.distributed import run_embedded
+
+                say(f"cosim run {args.system}  (transport: zenoh, one process per subsystem)")
+                faults = FaultPolicy(reconnect=args.reconnect, resume=args.resume_wait)
+                co, summary = run_embedded(system, out, wait=args.wait, timeout=args.timeout, faults=faults,
+                                           progress=progress, group_by_source=args.group_by_source,
+                                           report=say, on_ready=on_ready)
+        except ConfigError as exc:
+            raise ConfigError(exc.problems, source=args.system) from None
+        except Stopped as exc:  # before the run's loop, or after its summary
+            summary = _stopped_outside_the_loop(exc, ready, system, out, args.transport, t0)
+        summary = signals.note(summary, out)
+    if signals.received:
+        return _stopped(summary, out, signals.exit_code)
     return _finish(summary, out, not args.no_plots)
 
 
+def _mtime(path: Path) -> int | None:
+    try:
+        return path.stat().st_mtime_ns
+    except OSError:
+        return None
+
+
+def _stopped_outside_the_loop(exc: Any, ready: list[Any], system: Any, out: Path, transport: str,
+                              t0: float) -> Any:
+    """The summary of a run a signal stopped outside the coordinator's loop (``ready``: the coordinator and
+    the results.csv found after the handshake, if it had handshaken): the one the coordinator wrote if it
+    did, else a new one, with the steps the run's results.csv kept if it had begun one."""
+    import json
+    from dataclasses import fields
+
+    from .runtime.results import RunSummary, read_results, write_summary
+
+    co, before = ready if ready else (None, None)
+    path, csv = out / "summary.json", out / "results.csv"
+    if co is not None and path.is_file():
+        try:
+            written = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            written = {}
+        if isinstance(written, dict) and written.get("run_id") == co.run_id:  # the run had ended (as it says)
+            kinds = {f.name: f.type for f in fields(RunSummary)}
+            return RunSummary(**{k: math.nan if v is None and kinds[k] == "float" else v
+                                 for k, v in written.items() if k in kinds})
+    cfg = system.config
+    steps = 0
+    if co is not None and _mtime(csv) not in (None, before):  # written since the handshake: this run's
+        try:
+            steps = max(len(read_results(csv)[1]) - 1, 0)
+        except (OSError, ValueError):
+            pass
+    if steps:  # the loop had ended; the coordinator was closing the run
+        message = f"{exc} at step {steps} (t = {steps * cfg.run.dt:.6g} s); results up to there are kept"
+    else:
+        when = "after the handshake" if co is not None else "before the handshake was done"
+        message = f"{exc} before step 0 ({when}); nothing was computed"
+    summary = RunSummary(
+        status="failed", message=message, run_id=co.run_id if co is not None else "", transport=transport,
+        steps=steps, steps_planned=cfg.run.steps, dt=cfg.run.dt, t_end=cfg.run.t_end,
+        t_reached=steps * cfg.run.dt, max_abs_g=math.nan, max_abs_s=math.nan, late_max_abs_g=math.nan,
+        late_max_abs_s=math.nan, converged=False, tol=cfg.run.tol, final_z={}, index={},
+        wall_s=time.perf_counter() - t0, loop_s=0.0, steps_per_s=math.nan, round_trips=0,
+        round_trips_per_step=0.0, failed_step=steps, config=cfg.model_dump(mode="json", by_alias=True))
+    out.mkdir(parents=True, exist_ok=True)
+    write_summary(path, summary)
+    return summary
+
+
+def _stopped(summary: Any, out: Path, code: int) -> int:
+    """What a run stopped by a signal prints (no plots: it was asked to stop; ``cosim plot`` draws them)."""
+    if summary.final_z:  # the coordinator's summary
+        _finish(summary, out, False)
+    else:
+        print(f"{summary.status}: {summary.message}\n  summary in {out}/summary.json")
+    return code
+
+
 def cmd_coordinate(args: argparse.Namespace) -> int:
-    from .runtime.distributed import coordinate
+    from .runtime.distributed import Stopped, StopSignals, coordinate
 
     system = load_system(args.system, args.set)
     out = Path(args.out) if args.out else Path("runs") / Path(args.system).stem
     say = (lambda line: None) if args.quiet else print
     say(f"cosim coordinate {args.system}  (run {args.run!r})")
-    try:
-        _, summary = coordinate(system, _bus(args), args.run, out, wait=args.wait, timeout=args.timeout,
-                                 faults=FaultPolicy(reconnect=args.reconnect, resume=args.resume_wait),
-                                 progress=_ProgressLine(sys.stderr.isatty() and not args.quiet), report=say,
-                                 stop_services=args.stop_services,
-                                 on_ready=lambda c: _prepare(c, system.config, args.quiet))
-    except ConfigError as exc:
-        raise ConfigError(exc.problems, source=args.system) from None
+    ready: list[Any] = []
+
+    def on_ready(c: Any) -> None:
+        ready.extend((c, _mtime(out / "results.csv")))
+        _prepare(c, system.config, args.quiet)
+
+    t0 = time.perf_counter()
+    with StopSignals() as signals:
+        try:
+            _, summary = coordinate(system, _bus(args), args.run, out, wait=args.wait, timeout=args.timeout,
+                                     faults=FaultPolicy(reconnect=args.reconnect, resume=args.resume_wait),
+                                     progress=_ProgressLine(sys.stderr.isatty() and not args.quiet), report=say,
+                                     stop_services=args.stop_services, on_ready=on_ready)
+        except ConfigError as exc:
+            raise ConfigError(exc.problems, source=args.system) from None
+        except Stopped as exc:
+            summary = _stopped_outside_the_loop(exc, ready, system, out, "zenoh", t0)
+        summary = signals.note(summary, out)
+    if signals.received:
+        return _stopped(summary, out, signals.exit_code)
     return _finish(summary, out, not args.no_plots)
 
 
@@ -242,21 +332,20 @@ def cmd_serve(args: argparse.Namespace) -> int:
 
     return serve(args.target, args.name, args.run, _bus(args), publish=not args.no_publish,
                  state_dir=Path(args.state_dir) if args.state_dir else None, budget=_budget(args),
-                 report=lambda line: print(line, flush=True))
+                 report=lambda line: print(line, flush=True), parent_pid=args.parent_pid)
 
 
 def cmd_router(args: argparse.Namespace) -> int:
-    import signal
     import threading
 
+    from .runtime.distributed import on_stop_signals
     from .transport.zenoh_bus import open_session
 
     if not args.listen and not args.config:
         args.listen = [f"{'tls' if _tls(args).enabled else 'tcp'}/127.0.0.1:7447"]
     bus = _bus(args, mode="router")
     stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    on_stop_signals(lambda *_: stop.set())
     with open_session(bus):
         print(f"cosim router: listening ({bus.describe()}); Ctrl-C to stop", flush=True)
         while not stop.wait(0.5):
@@ -266,14 +355,13 @@ def cmd_router(args: argparse.Namespace) -> int:
 
 
 def cmd_watch(args: argparse.Namespace) -> int:
-    import signal
     import threading
 
+    from .runtime.distributed import on_stop_signals
     from .transport.zenoh_bus import linked, open_session, watch_run
 
     stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    on_stop_signals(lambda *_: stop.set())
     columns: list[str] = []
 
     def on_status(info: dict[str, Any]) -> None:
@@ -472,6 +560,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-publish", action="store_true", help="do not publish outputs after each step")
     p.add_argument("--state-dir", metavar="DIR", help="keep checkpoints here (for a class that can save and "
                    "restore its state), so that the run can resume if this service is restarted")
+    p.add_argument("--parent-pid", type=int, metavar="PID", help="the pid of the process that started this one "
+                   "(cosim run gives its own): stop when it ends, even if it is killed")
     g = p.add_argument_group("model-extraction budget (see docs/security.md)")
     g.add_argument("--max-queries-per-step", type=int, metavar="N", help="answer at most N z-queries "
                    "(trial inputs at which y^(q) is evaluated; a window counts its samples) per step")

@@ -257,9 +257,9 @@ class Coordinator:
         except CosimError as exc:
             status, failed_step = "failed", k
             message = f"failed at step {k}{_at_pass(attempt)} (t = {k * cfg.dt:.6g} s): {exc}"
-        except KeyboardInterrupt:
+        except KeyboardInterrupt as exc:  # Ctrl-C, or a signal that stops the run (its name in exc)
             status, failed_step = "failed", k
-            message = f"interrupted at step {k} (t = {k * cfg.dt:.6g} s); results up to there are kept"
+            message = f"{exc or 'interrupted'} at step {k} (t = {k * cfg.dt:.6g} s); results up to there are kept"
         finally:
             writer.close()
         loop_s = time.perf_counter() - t_loop

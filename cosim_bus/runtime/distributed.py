@@ -3,18 +3,22 @@ embedded default that starts a router, one process per subsystem and the coordin
 
 The embedded run starts each subsystem with the very ``cosim serve`` command a supplier runs on their own
 machine, so what is tested locally is what runs remotely.
+
+Signals: SIGTERM and SIGHUP stop a run as Ctrl-C does (see :class:`StopSignals`); the services a run
+starts end with it, even when it is killed (:func:`die_with_parent`).
 """
 
 from __future__ import annotations
 
+import ctypes
 import os
 import signal
 import socket
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterable, Sequence
-from contextlib import ExitStack
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from contextlib import ExitStack, contextmanager
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -38,7 +42,8 @@ from .loader import load_class
 from .results import RunSummary, write_summary
 from .service import QueryBudget, SubsystemService
 
-__all__ = ["serve", "coordinate", "run_embedded", "free_port", "DEFAULT_RUN"]
+__all__ = ["serve", "coordinate", "run_embedded", "free_port", "DEFAULT_RUN", "Stopped", "StopSignals",
+           "on_stop_signals", "die_with_parent"]
 
 #: The run id services and coordinator use when none is given.
 DEFAULT_RUN = "default"
@@ -54,17 +59,142 @@ def _quiet(_: str) -> None:
 SERVICE_LEASE_MS = 2000
 
 
+# -- signals -----------------------------------------------------------------------------------------------
+def _signals(*names: str) -> list[signal.Signals]:
+    """The signals of these names this platform has (no SIGHUP on Windows)."""
+    return [getattr(signal, n) for n in names if hasattr(signal, n)]
+
+
+def on_stop_signals(handler: Callable[[int, Any], None]) -> None:
+    """Call ``handler`` on SIGTERM, SIGINT and SIGHUP (a long-running command's ways of being told to stop).
+    A SIGHUP ignored at start stays ignored: ``nohup cosim ...`` outlives its terminal."""
+    for sig in _signals("SIGTERM", "SIGINT", "SIGHUP"):
+        if sig != getattr(signal, "SIGHUP", None) or signal.getsignal(sig) is not signal.SIG_IGN:
+            signal.signal(sig, handler)
+
+
+class Stopped(KeyboardInterrupt):
+    """SIGTERM or SIGHUP, raised in the main thread: the run stops as on Ctrl-C (the coordinator keeps the
+    completed steps and writes the summary), then the command exits with 128 + the signal number."""
+
+    def __init__(self, signum: int) -> None:
+        self.signum = signum
+        self.name = signal.Signals(signum).name
+        super().__init__(f"stopped by {self.name}")
+
+
+class StopSignals:
+    """While active (``with StopSignals() as signals:``, in the main thread), the first SIGTERM or SIGHUP
+    raises :class:`Stopped`; later ones are only noted, so that the clean-up they started is not cut short.
+
+    In a :meth:`held` section (a child being started and recorded, the children being reaped) the signal
+    waits for the section's end. ``received`` names the first signal. A signal ignored when the run starts
+    (``nohup``'s SIGHUP) stays ignored.
+    """
+
+    active: StopSignals | None = None
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._raised = False
+        self._held = 0
+        self._previous: dict[int, Any] = {}
+
+    @property
+    def received(self) -> str | None:
+        return None if self.signum is None else signal.Signals(self.signum).name
+
+    @property
+    def exit_code(self) -> int:
+        """128 + the signal's number (143 for SIGTERM, 129 for SIGHUP), as a shell reports a killed command."""
+        return 128 + int(self.signum or 0)
+
+    def __enter__(self) -> StopSignals:
+        for sig in _signals("SIGTERM", "SIGHUP"):
+            previous = signal.getsignal(sig)
+            if previous is not signal.SIG_IGN:
+                self._previous[sig] = signal.signal(sig, self._on_signal)
+        StopSignals.active = self
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        StopSignals.active = None
+        for sig, previous in self._previous.items():
+            signal.signal(sig, previous)
+
+    def _on_signal(self, signum: int, _frame: Any) -> None:
+        if self.signum is None:
+            self.signum = signum
+        if not self._held:
+            self._raise()
+
+    def _raise(self) -> None:
+        if self.signum is not None and not self._raised:
+            self._raised = True
+            raise Stopped(self.signum)
+
+    @classmethod
+    @contextmanager
+    def held(cls) -> Iterator[None]:
+        """A section no stop signal interrupts: it is acted on at the end (if no exception is on its way)."""
+        me = cls.active
+        if me is None:
+            yield
+            return
+        me._held += 1
+        try:
+            yield
+        finally:
+            me._held -= 1
+        if not me._held:
+            me._raise()
+
+    def note(self, summary: RunSummary, out_dir: Path) -> RunSummary:
+        """The summary of a run that did not complete, saying which signal stopped it (rewritten on disk)."""
+        name = self.received
+        if name is None or summary.status == "completed" or summary.message.startswith(f"stopped by {name}"):
+            return summary
+        message = summary.message
+        if message.startswith("interrupted"):  # the coordinator's words for a KeyboardInterrupt
+            message = f"stopped by {name}{message[len('interrupted'):]}"
+        else:  # it failed, e.g. because the same signal stopped its services too
+            message = f"stopped by {name}: {message}"
+        summary = replace(summary, message=message)
+        write_summary(out_dir / "summary.json", summary)
+        return summary
+
+
+def die_with_parent(parent_pid: int) -> bool:
+    """Have this process sent SIGTERM when its parent ``parent_pid`` ends, even by SIGKILL (Linux's
+    parent-death signal, set through prctl). False if the parent has already gone (or is another process);
+    elsewhere than on Linux, :func:`serve` also stops within half a second of its parent's end."""
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):  # no libc to ask: the parent pid is watched instead
+            pass
+    return os.getppid() == parent_pid  # after prctl: a parent that ended before it is seen here
+
+
 def serve(target: str, name: str | Sequence[str], run_id: str, bus: BusOptions, *, publish: bool = True,
-          report: Report = print, state_dir: Path | None = None, budget: QueryBudget | None = None) -> int:
-    """Serve the class named by ``target`` as subsystem ``name`` until stopped (stop message or signal).
+          report: Report = print, state_dir: Path | None = None, budget: QueryBudget | None = None,
+          parent_pid: int | None = None) -> int:
+    """Serve the class named by ``target`` as subsystem ``name`` until stopped (stop message, SIGTERM,
+    SIGINT or SIGHUP; then it returns 0).
 
     Several names serve several instances of the class from this one process (a supplier's identical
     parts), each with its own state, queryables and liveliness token; their step and top requests can
     also come in one query to the process's batch queryable. The service answers only run
     ``run_id``. With ``state_dir``, a class that can save and restore its state is checkpointed there after
     every step, so that a restarted service can resume the run; ``budget`` caps the z-queries it answers
-    (the supplier's guard against model extraction).
+    (the supplier's guard against model extraction). With ``parent_pid`` (``cosim run`` passes its own), the
+    service stops when that process, its parent, ends, however it ends; it returns 1 if it has already.
     """
+    if parent_pid is not None and not die_with_parent(parent_pid):
+        report(f"cosim serve: the process that started it (pid {parent_pid}) is not its parent (pid "
+               f"{os.getppid()}): it has ended, or --parent-pid is wrong; not serving")
+        return 1
     names = [name] if isinstance(name, str) else list(name)
     cls = load_class(target, Path.cwd(), field="TARGET")
     batch = names[0] if len(names) > 1 else None  # several subsystems: their requests may come in one query
@@ -88,13 +218,14 @@ def serve(target: str, name: str | Sequence[str], run_id: str, bus: BusOptions, 
             for host in hosts:
                 host.stop()
 
-        signal.signal(signal.SIGTERM, on_signal)
-        signal.signal(signal.SIGINT, on_signal)
+        on_stop_signals(on_signal)
         limits = f"; budget: {budget.describe()}" if budget is not None and budget != QueryBudget() else ""
         report(f"cosim serve: {', '.join(names)} = {target} on run {run_id!r} ({bus.describe()}){limits}; "
                "waiting for requests")
         while not any(host.wait(0.5 / len(hosts)) for host in hosts):
-            pass
+            if parent_pid is not None and os.getppid() != parent_pid:
+                report(f"cosim serve: the process that started it (pid {parent_pid}) has ended; stopping")
+                break
     for service in services:
         refused = f" ({service.refused_over_budget} refused over budget)" if limits else ""
         report(f"cosim serve: {service.name} stopped after {service.served} requests{refused}")
@@ -232,10 +363,10 @@ def run_embedded(system: SystemFile, out_dir: Path, *, wait: float = 30.0, timeo
 
     def start(name: str) -> None:
         log_path = logs / f"{name}.log"
-        with open(log_path, "ab") as log:
+        with open(log_path, "ab") as log, StopSignals.held():  # not started, or started and known
             proc = subprocess.Popen(commands[name], stdin=subprocess.DEVNULL, stdout=log,
                                     stderr=subprocess.STDOUT, env=env, cwd=system.base_dir)
-        children.append((name, proc, log_path))
+            children.append((name, proc, log_path))
 
     # one child per subsystem, or per source: the child is known by its first subsystem's name
     groups: dict[str, list[str]] = {}
@@ -253,6 +384,7 @@ def run_embedded(system: SystemFile, out_dir: Path, *, wait: float = 30.0, timeo
         start(child)
         report(f"  restarted {child} (pid {children[-1][1].pid})")
 
+    grace = 0.5
     try:
         for key, members in groups.items():
             target = key if group_by_source else _absolute_target(system.config.subsystem(key).source,
@@ -260,7 +392,8 @@ def run_embedded(system: SystemFile, out_dir: Path, *, wait: float = 30.0, timeo
             commands[members[0]] = [sys.executable, "-m", "cosim_bus.cli", "serve", target,
                                     *[arg for n in members for arg in ("--name", n)], "--run", run_id,
                                     "--connect", locator, "--mode", child_mode,
-                                    "--state-dir", str((out_dir / "state").resolve())]
+                                    "--state-dir", str((out_dir / "state").resolve()),
+                                    "--parent-pid", str(os.getpid())]
             (logs / f"{members[0]}.log").write_bytes(b"")
             start(members[0])
         report(f"  router on {locator}; started " +
@@ -278,10 +411,21 @@ def run_embedded(system: SystemFile, out_dir: Path, *, wait: float = 30.0, timeo
             if ended:  # the run failed because its process died: say how, and where its output is
                 summary = replace(summary, message=f"{summary.message}. {ended}")
                 write_summary(out_dir / "summary.json", summary)
+        grace = 3.0  # told to stop by the coordinator: they end by themselves
         return co, summary
+    except BaseException:
+        # a signal or a failure, perhaps before the coordinator told the children that the run is over, or
+        # before they could hear it: told now, and terminated soon (a service stops cleanly on SIGTERM)
+        try:
+            send_stop(session, run_id)
+        except Exception:  # best effort: they are terminated in any case
+            pass
+        grace = 0.5
+        raise
     finally:
-        _reap(children)
-        session.close()
+        with StopSignals.held():
+            _reap(children, grace)
+            session.close()
 
 
 def _how_it_ended(name: str, children: Sequence[tuple[str, subprocess.Popen[bytes], Path]], when: str = "") -> str:
@@ -306,17 +450,26 @@ def _how_it_ended(name: str, children: Sequence[tuple[str, subprocess.Popen[byte
 
 
 def _reap(children: list[tuple[str, subprocess.Popen[bytes], Path]], grace: float = 3.0) -> None:
-    deadline = time.monotonic() + grace
-    for _, proc, _ in children:
-        try:
-            proc.wait(max(0.0, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            proc.send_signal(signal.SIGCONT)  # a stopped (hung) process cannot act on SIGTERM
-            proc.terminate()
-    for _, proc, _ in children:
-        try:
-            proc.wait(2.0)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+    """End every child: ``grace`` seconds to stop by itself (told by the stop message), then SIGTERM, then
+    SIGKILL; killed at once if this is interrupted (a second Ctrl-C)."""
+    try:
+        deadline = time.monotonic() + grace
+        for _, proc, _ in children:
+            try:
+                proc.wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                proc.send_signal(signal.SIGCONT)  # a stopped (hung) process cannot act on SIGTERM
+                proc.terminate()
+        for _, proc, _ in children:
+            try:
+                proc.wait(2.0)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+    except BaseException:
+        for _, proc, _ in children:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        raise
 
