@@ -129,6 +129,10 @@ def _print_plan(co: Any, cfg: Any) -> None:
           f"lambda = {c.lam:g}, n = {c.n}, eps0 = {c.eps0:g}, z-query {c.zquery}"
           + (f", coupling {c.coupling} (order {c.coupling_order})" if c.coupling != "hold" else ""))
     from .runtime.coupling import extrapolation_warning
+    from .runtime.zquery import budget_notes
+
+    for line in budget_notes(plan, c, co.descriptions):
+        print(f"  {line}")
 
     warning = extrapolation_warning(c, cfg.run.dt)
     if warning:

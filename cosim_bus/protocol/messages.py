@@ -96,6 +96,9 @@ class Capabilities(BaseModel):
     checkpoints: bool = False  # the service keeps checkpoints and answers RestoreRequest
     repeat: bool = False  # the class can save and restore its state: a step can be repeated from memory
     input_order: Annotated[int, Field(ge=0, le=MAX_INPUT_ORDER)] = 0  # inputs as polynomials up to this degree
+    # the supplier's extraction budget (cosim serve --max-queries-per-step, --max-window), None: unlimited
+    max_queries_per_step: Annotated[int, Field(ge=1)] | None = None
+    max_window: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = None
 
 
 class DescribeRequest(_Message):

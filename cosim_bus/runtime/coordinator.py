@@ -372,7 +372,8 @@ class _Loop:
             self._check_finite(self.d[sp.d_slice], sp, "its initial derivatives", 0)
         # the window form's state (empty in the exact form); fixed for the run: who gets a window, and who
         # evaluates y^(q) at the fast loop's start in its step reply
-        self.win = Windows(plan, settings, self.dt, self.queried)
+        self.win = Windows(plan, settings, self.dt, self.queried,
+                           {n: d.capabilities for n, d in co.descriptions.items()})
         self.windowed_names = self.win.names
         self.early_names = {sp.name for sp in self.queried if not np.any(sp.Gy) and sp.name not in self.win.names}
         self.scalar = self.win.scalar  # the fast loop on Python floats

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -21,11 +21,11 @@ from numpy.typing import NDArray
 from ..config import CoordinatorSettings
 from ..errors import NonFiniteOutputError, SubsystemError
 from ..numerics import chebyshev
-from ..protocol import WindowFit
+from ..protocol import Capabilities, WindowFit
 from ..subsystem import derivative_name
 from .plan import Plan, SubsystemPlan
 
-__all__ = ["stencil", "absorb", "check_finite", "Window", "Windows"]
+__all__ = ["stencil", "absorb", "check_finite", "beyond_budget", "budget_notes", "Window", "Windows"]
 
 FloatArray = NDArray[np.float64]
 
@@ -103,6 +103,49 @@ def check_finite(values: FloatArray, sp: SubsystemPlan, what: str, step: int) ->
 
 
 
+def beyond_budget(sp: SubsystemPlan, reach: float, caps: Capabilities | None, linked: int = 0) -> str:
+    """Why the extraction budget a subsystem announced cannot hold its windows ("" if it can): a window
+    reaches ``reach`` = n * eps0 along each boundary variable, and its fit takes (START_DEGREE + 1)^p
+    samples at least."""
+    if caps is None:
+        return ""
+    widest = float(np.max(np.sum(np.abs(sp.Gz[:, list(sp.fd_columns)]), axis=1) * reach)) if sp.fd_columns else 0.0
+    if caps.max_window is not None and widest > caps.max_window * (1 + 1e-12):
+        return (f"its windows would reach {widest:.6g} from their center (n * eps0 = {reach:g}), and it answers "
+                f"windows of half-width {caps.max_window:g} at most")
+    need = (chebyshev.START_DEGREE + 1) ** (len(sp.fd_columns) + linked)
+    if caps.max_queries_per_step is not None and caps.max_queries_per_step < need:
+        return (f"a window takes {need} samples or more, and it answers {caps.max_queries_per_step} z-queries per "
+                "step at most")
+    return ""
+
+
+def budget_notes(plan: Plan, settings: CoordinatorSettings, descriptions: Mapping[str, Any]) -> list[str]:
+    """One line per subsystem whose announced budget shapes the run: queried exactly instead of by windows,
+    or fewer z-queries per step than the exact form's n fast iterations may ask for (with what to change)."""
+    reach = settings.n * settings.eps0
+    lines = []
+    for sp in plan.subsystems:
+        caps = descriptions[sp.name].capabilities
+        if not sp.queried or (caps.max_queries_per_step is None and caps.max_window is None):
+            continue
+        linked = int(np.count_nonzero(np.any(sp.Gy != 0, axis=0)))
+        why = beyond_budget(sp, reach, caps, linked) if settings.zquery == "window" else ""
+        if why:
+            lines.append(f"subsystem {sp.name}: exact z-queries, no windows: {why}")
+        exact = settings.zquery == "exact" or bool(why) or not (1 <= len(sp.fd_columns) + linked <= 8)
+        per_point = 1 if sp.analytic else 1 + 2 * len(sp.fd_columns)
+        cap = caps.max_queries_per_step
+        if exact and cap is not None and (settings.n + 1) * per_point > cap:
+            fits = cap // per_point - 1
+            advice = f"lower coordinator.n to {fits}" if fits >= 1 else "ask its supplier for a larger budget"
+            lines.append(f"subsystem {sp.name} answers {cap} z-queries per step at most, and a step with n = "
+                         f"{settings.n} fast iterations may ask for {(settings.n + 1) * per_point}: if the run "
+                         f"stops over budget, {advice}"
+                         + ("" if sp.analytic else " (or give it an analytic Jacobian: 1 z-query per iteration)"))
+    return lines
+
+
 # |d y^(q) / d theta| at or below this times max(1, |y^(q)|) is round-off of a window series.
 _GRAD_NOISE = 256 * np.finfo(float).eps
 
@@ -150,7 +193,7 @@ class Windows:
     """
 
     def __init__(self, plan: Plan, settings: CoordinatorSettings, dt: float,
-                 queried: Sequence[SubsystemPlan]) -> None:
+                 queried: Sequence[SubsystemPlan], budgets: Mapping[str, Capabilities] | None = None) -> None:
         self.reach = settings.n * settings.eps0  # every trial z of a step lies within this of its start
         self.tol, self.samples, self.growth = settings.window_tol, settings.window_max_samples, settings.window_growth
         self.dt = dt
@@ -158,9 +201,14 @@ class Windows:
         self.cols = {sp.name: np.asarray(sp.fd_columns, dtype=np.intp) for sp in plan.subsystems}
         # inputs linked to outputs of order >= 1 (which do not depend on z at the new state) get axes for them
         self.ycols = {sp.name: np.flatnonzero(np.any(sp.Gy != 0, axis=0)) for sp in plan.subsystems}
-        self.windowed = [sp for sp in queried if settings.zquery == "window"
-                         and 1 <= len(sp.fd_columns) + len(self.ycols[sp.name]) <= 8
-                         and bool(np.all(plan.orders[self.ycols[sp.name]] >= 1))]
+        eligible = [sp for sp in queried if settings.zquery == "window"
+                    and 1 <= len(sp.fd_columns) + len(self.ycols[sp.name]) <= 8
+                    and bool(np.all(plan.orders[self.ycols[sp.name]] >= 1))]
+        #: subsystems whose supplier's budget cannot hold their windows: queried exactly, and why
+        caps = budgets or {}
+        self.limited = {sp.name: why for sp in eligible
+                        if (why := beyond_budget(sp, self.reach, caps.get(sp.name), len(self.ycols[sp.name])))}
+        self.windowed = [sp for sp in eligible if sp.name not in self.limited]
         self.names = {sp.name for sp in self.windowed}
         self.linked = any(len(self.ycols[sp.name]) for sp in self.windowed)
         self.windows: dict[str, Window] = {}

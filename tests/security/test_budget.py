@@ -141,17 +141,20 @@ def test_over_the_bus_the_coordinator_names_the_budget(procs: Processes, router,
     common = ["examples/paper/fig6a.toml", "--run", RUN, "--mode", "client", "--connect", router, "--no-plots",
               "--set", "run.t_end=3"]
 
-    # the window form asks for windows of half-width n * eps0 = 1
+    # the window form would ask A for windows of half-width n * eps0 = 1: A announced its budget at the
+    # handshake, so it is queried exactly (1 + n z-queries per step) and B by windows
     proc = cosim("coordinate", *common, "--out", str(tmp_path / "window"))
-    assert proc.returncode == 1, proc.stdout + proc.stderr
-    assert "failed at step 0" in proc.stdout
-    assert "subsystem A refused the step request: the window reaches 1 from its center on input 'u'" in proc.stdout
-    assert "--max-window" in proc.stdout
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert ("subsystem A: exact z-queries, no windows: its windows would reach 1 from their center (n * eps0 = 1), "
+            "and it answers windows of half-width 0.5 at most") in proc.stdout
+    assert "subsystem B:" not in proc.stdout.split("z-query window")[1]
 
-    # five fast iterations need six z-queries per step
+    # five fast iterations need six z-queries per step: said before step 0, refused at step 0
     proc = cosim("coordinate", *common, "--set", "coordinator.zquery=exact", "--set", "coordinator.n=5",
                  "--out", str(tmp_path / "n5"))
     assert proc.returncode == 1, proc.stdout + proc.stderr
+    assert ("subsystem A answers 2 z-queries per step at most, and a step with n = 5 fast iterations may ask for 6: "
+            "if the run stops over budget, lower coordinator.n to 1") in proc.stdout
     summary = json.loads((tmp_path / "n5" / "summary.json").read_text())
     assert summary["status"] == "failed" and summary["subsystem"] == "A"
     assert "subsystem A refused the top request: z-query budget of state" in summary["message"]
