@@ -29,9 +29,16 @@ def nodes(d: int) -> FloatArray:
     return x
 
 
+#: Up to this degree the DCT is a cached matrix product (at most 32 matrices of 257^2 floats, 17 MB);
+#: above it an FFT, whatever degree a request asks for, so that no request can fill the memory.
+MATRIX_DEGREE = 256
+
+
 @lru_cache(maxsize=32)
 def _dct_matrix(d: int) -> FloatArray:
     """M with c = M @ f: Chebyshev coefficients of degree d from samples at :func:`nodes` (DCT-I)."""
+    if d > MATRIX_DEGREE:
+        raise ValueError(f"degree {d} is above {MATRIX_DEGREE}: use the FFT (_dct_fft)")
     if d == 0:
         return np.ones((1, 1))
     j = np.arange(d + 1)
@@ -44,6 +51,19 @@ def _dct_matrix(d: int) -> FloatArray:
     return m
 
 
+def _dct_fft(c: FloatArray, axis: int) -> FloatArray:
+    """The DCT-I of :func:`_dct_matrix` along ``axis`` by a real FFT of the even extension (O(d log d))."""
+    d = c.shape[axis] - 1
+    if d == 0:
+        return c.copy()
+    inner = np.flip(np.take(c, np.arange(1, d), axis=axis), axis=axis)
+    spectrum = np.fft.rfft(np.concatenate([c, inner], axis=axis), axis=axis).real / d
+    first = [slice(None)] * c.ndim
+    first[axis] = slice(0, d + 1, d)  # the two end degrees are halved
+    spectrum[tuple(first)] /= 2.0
+    return spectrum
+
+
 def coefficients(values: FloatArray) -> FloatArray:
     """Tensor Chebyshev coefficients from samples on the grid of :func:`nodes`.
 
@@ -54,6 +74,9 @@ def coefficients(values: FloatArray) -> FloatArray:
     """
     c = np.asarray(values, dtype=float)
     for axis in range(1, c.ndim):
+        if c.shape[axis] - 1 > MATRIX_DEGREE:
+            c = _dct_fft(c, axis)
+            continue
         m = _dct_matrix(c.shape[axis] - 1)
         c = np.moveaxis(np.tensordot(c, m, axes=([axis], [1])), -1, axis) if c.ndim > 2 else c @ m.T
     return c

@@ -116,3 +116,22 @@ def test_the_next_fit_starts_at_the_degree_that_sufficed_or_half_of_it():
     assert ch.next_start_degree(c2, tol) == 4
     c2[0, 0, 7] = 1e-2
     assert ch.next_start_degree(c2, tol) == 8
+
+
+def test_high_degrees_go_through_the_fft_and_agree_with_the_matrix():
+    from cosim_bus.numerics import chebyshev
+
+    rng = np.random.default_rng(7)
+    for d in (1, 5, 64, chebyshev.MATRIX_DEGREE):
+        values = rng.normal(size=(2, d + 1))
+        np.testing.assert_allclose(chebyshev._dct_fft(values, 1), values @ chebyshev._dct_matrix(d).T,
+                                   rtol=0, atol=1e-12 * (1 + d))
+    # above the matrix degree no matrix is built (a request cannot make the service hold d^2 floats)
+    d = 4 * chebyshev.MATRIX_DEGREE
+    with pytest.raises(ValueError, match="FFT"):
+        chebyshev._dct_matrix(d)
+    x = chebyshev.nodes(d)
+    c = chebyshev.coefficients(np.cos(3 * np.arccos(x))[None, :])  # T_3 sampled at degree 1024
+    want = np.zeros(d + 1)
+    want[3] = 1.0
+    np.testing.assert_allclose(c[0], want, atol=1e-12)
