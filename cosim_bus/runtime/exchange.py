@@ -149,6 +149,21 @@ class Exchange:
                     self._note_interruption(step, phase, "router", time.monotonic() - outage)
                 return replies
             hung = [n for n, why in silent.items() if why == "timeout"]
+            if hung and not self._responsive():
+                # the router itself answers nothing: it (or the network) is hung, not the subsystems
+                now = time.monotonic()
+                if outage is None:
+                    outage = now
+                    self.report(f"  no reply to the {phase} request of step {step} within {self._timeout():g} s, "
+                                "and the router answers no liveliness query: the router or the network looks "
+                                f"hung; waiting up to {policy.reconnect:g} s for it")
+                if now - outage > policy.reconnect:
+                    silent_s = now - outage + self._timeout()
+                    raise TransportError(
+                        f"no reply to the {phase} request of step {step} for {silent_s:.1f} s, and the router "
+                        "answered no liveliness query either: the router or the network is hung (a stopped "
+                        f"router, a link down); it did not recover within --reconnect {policy.reconnect:g} s")
+                continue
             if hung:
                 raise SubsystemUnavailable(
                     f"subsystem {hung[0]} did not answer the {phase} request within {self._timeout():g} s: it "
@@ -258,6 +273,9 @@ class Exchange:
 
     def _alive(self, name: str) -> bool:
         return bool(getattr(self.transport, "alive", lambda n: True)(name))
+
+    def _responsive(self) -> bool:
+        return bool(getattr(self.transport, "responsive", lambda: True)())
 
     def _timeout(self) -> float:
         return float(getattr(self.transport, "timeout", 0.0))

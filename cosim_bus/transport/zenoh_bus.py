@@ -282,6 +282,19 @@ class ZenohTransport:
         """Whether this session reaches a router (always, when it is the router itself)."""
         return self.is_router or linked(self.session)
 
+    def responsive(self, timeout: float = 0.5) -> bool:
+        """Whether the router answers now: a liveliness query of the run's tokens completes before
+        ``timeout`` (always, when this session is the router). A hung router never completes it: the query
+        then ends at its timeout, although the tokens this session already knows are replied locally."""
+        if self.is_router:
+            return True
+        t0 = time.monotonic()
+        try:
+            list(self.session.liveliness().get(keys.sub_alive_all(self.run_id), timeout=timeout))
+        except zenoh.ZError:
+            return False
+        return time.monotonic() - t0 < 0.8 * timeout
+
     def exchange(self, phase: Phase, requests: Mapping[str, bytes]) -> dict[str, bytes]:
         return self.collect(self.send(phase, requests))
 
@@ -490,8 +503,9 @@ class RunMonitor:
         if force or now - self._last >= self.period:
             self.flush()
             self._last = now
-            if self._info.get("status") == "running":
-                self._info["step"] = self._rows_seen - 1
+            step = self._rows_seen - 1  # the first row is step 0's, which the "running" status already said
+            if self._info.get("status") == "running" and self._info.get("step") != step:
+                self._info["step"] = step
                 self._status.put(json.dumps(self._info, default=str))
 
     def flush(self) -> None:

@@ -221,3 +221,39 @@ def test_run_says_why_a_service_process_ended_before_the_run(tmp_path):
     assert (f"--state-dir {out / 'state'}: cannot use it as the folder of checkpoints (File exists); give a "
             "directory this service may write") in proc.stderr
     assert not (out / "results.csv").exists()
+
+
+def test_a_hung_router_is_waited_for_and_not_blamed_on_a_subsystem(procs: Processes, tmp_path):
+    router, r = own_router(procs)
+    start_services(procs, router, "f5")
+    out = tmp_path / "out"
+    co = start_coordinator(procs, router, "f5", out, "--reconnect", "20", "--set", "coordinator.zquery=exact")
+    wait_rows(out / "results.csv", 30, co)
+    os.kill(r.pid, signal.SIGSTOP)  # the router hangs: every query times out, every subsystem looks silent
+    try:
+        time.sleep(4.0)  # twice the 2 s reply deadline
+    finally:
+        os.kill(r.pid, signal.SIGCONT)
+    assert co.wait(90) == 0, procs.log("coordinator")
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "completed" and summary["steps"] == 400
+    assert summary["interruptions"] and summary["interruptions"][0]["cause"] == "router"
+    assert "the router or the network looks hung" in procs.log("coordinator")
+
+
+def test_a_router_that_stays_hung_fails_the_run_naming_the_router(procs: Processes, tmp_path):
+    router, r = own_router(procs)
+    start_services(procs, router, "f6")
+    out = tmp_path / "out"
+    co = start_coordinator(procs, router, "f6", out, "--reconnect", "3")
+    wait_rows(out / "results.csv", 30, co)
+    os.kill(r.pid, signal.SIGSTOP)
+    try:
+        assert co.wait(60) == 1
+    finally:
+        os.kill(r.pid, signal.SIGCONT)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "failed" and summary["subsystem"] is None
+    assert "the router or the network is hung" in summary["message"], summary["message"]
+    assert "did not answer" not in summary["message"]  # no subsystem blamed
+    check_kept_rows(out, summary)
