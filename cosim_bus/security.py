@@ -8,7 +8,10 @@ secured session is refused (Zenoh reports every refusal with the same generic er
 
 Identities are the common names (CN) of the mTLS client certificates, or user names of Zenoh's
 user/password authentication: the coordinator has one, each supplier one (by default its subsystem name),
-and optional watchers (``cosim watch``) one each.
+and optional watchers (``cosim watch``) one each. A certificate identity is 1 to 64 letters, digits, '.',
+'_' and '-' (:func:`check_identity`), and a certificate must name exactly one: Zenoh takes the *first* CN
+of a subject as the identity, so ``/CN=coordinator/CN=mallory`` would pass as the coordinator.
+:func:`check_certificate` refuses such a ``--tls-cert`` before anything starts (``TlsFiles.problems``).
 
 The rules are an allow-list under ``default_permission: "deny"``; each identity may, on the keys of its run
 (see :mod:`cosim_bus.protocol.keys`)::
@@ -27,7 +30,9 @@ they are addressed to.
 
 from __future__ import annotations
 
+import base64
 import json
+import re
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,7 +40,8 @@ from typing import Any, Literal
 
 from .protocol import keys
 
-__all__ = ["TlsFiles", "Identities", "access_control", "render_json5", "open_failure_hint", "check_endpoints"]
+__all__ = ["TlsFiles", "Identities", "access_control", "render_json5", "open_failure_hint", "check_endpoints",
+           "check_identity", "check_certificate", "certificate_common_names"]
 
 _TLS = "transport/link/tls"
 
@@ -77,6 +83,8 @@ class TlsFiles:
                     out.append(f"{flag}: file {value} cannot be read")
                 elif b"-----BEGIN" not in path.read_bytes()[:4096]:
                     out.append(f"{flag}: {value} is not a PEM file (no '-----BEGIN' line)")
+                elif flag == "--tls-cert":
+                    out += check_certificate(value, flag)
         return out
 
     def pairs(self) -> tuple[tuple[str, Any], ...]:
@@ -108,6 +116,156 @@ def _readable(path: Path) -> bool:
             return True
     except OSError:
         return False
+
+
+# -- certificate identities -------------------------------------------------------------------------------
+_IDENTITY = re.compile(r"[A-Za-z0-9._-]{1,64}")
+_IDENTITY_RULE = "may hold only letters, digits, '.', '_' and '-' (1 to 64)"
+
+
+def check_identity(value: str, what: str = "identity") -> str:
+    """A certificate identity: 1 to 64 ASCII letters, digits, '.', '_' and '-' (every subsystem name is one).
+
+    No spaces, no other characters (no look-alike letters of other scripts), nothing that openssl's
+    ``-subj /CN=...`` would read as a second attribute ('/', '+', '=', '\\').
+
+    Raises
+    ------
+    ValueError
+        If it is not.
+    """
+    if not isinstance(value, str) or not _IDENTITY.fullmatch(value):
+        raise ValueError(f"{what} {value!r} {_IDENTITY_RULE}")
+    return value
+
+
+_CN_OID = b"\x55\x04\x03"  # 2.5.4.3, id-at-commonName
+# DER string types an attribute value may have, and how to decode them
+_STRINGS = {0x0C: "utf-8", 0x13: "ascii", 0x16: "ascii", 0x1A: "ascii", 0x14: "latin-1", 0x1E: "utf-16-be",
+            0x1C: "utf-32-be"}
+_PEM_CERT = re.compile(rb"-----BEGIN CERTIFICATE-----(.*?)-----END CERTIFICATE-----", re.S)
+
+
+def _tlv(der: bytes, pos: int, end: int) -> tuple[int, int, int]:
+    """(tag, start, end) of the value of the DER element at ``pos``, which must end by ``end``."""
+    if pos + 2 > end:
+        raise ValueError("truncated")
+    tag, n = der[pos], der[pos + 1]
+    pos += 2
+    if tag & 0x1F == 0x1F:
+        raise ValueError("unexpected high tag number")
+    if n & 0x80:
+        k = n & 0x7F
+        if not 1 <= k <= 4 or pos + k > end:
+            raise ValueError("bad length")
+        n = int.from_bytes(der[pos:pos + k], "big")
+        pos += k
+    if pos + n > end:
+        raise ValueError("truncated")
+    return tag, pos, pos + n
+
+
+def _children(der: bytes, start: int, end: int) -> list[tuple[int, int, int]]:
+    out, pos = [], start
+    while pos < end:
+        item = _tlv(der, pos, end)
+        out.append(item)
+        pos = item[2]
+    return out
+
+
+def _der_common_names(der: bytes) -> list[str | None]:
+    """The CN values of a DER certificate's subject, in order (None for one that is not readable text)."""
+    tag, start, end = _tlv(der, 0, len(der))
+    if tag != 0x30:
+        raise ValueError("not a SEQUENCE")
+    tag, start, end = _tlv(der, start, end)  # tbsCertificate
+    if tag != 0x30:
+        raise ValueError("no tbsCertificate")
+    fields = _children(der, start, end)
+    if fields and fields[0][0] == 0xA0:  # [0] version
+        fields = fields[1:]
+    # serialNumber, signature, issuer, validity, subject
+    if len(fields) < 5 or [f[0] for f in fields[:5]] != [0x02, 0x30, 0x30, 0x30, 0x30]:
+        raise ValueError("unexpected tbsCertificate layout")
+    _, start, end = fields[4]
+    names: list[str | None] = []
+    for rdn_tag, rs, re_ in _children(der, start, end):  # RelativeDistinguishedName: SET OF
+        if rdn_tag != 0x31:
+            raise ValueError("subject: RDN is not a SET")
+        for atv_tag, a_s, a_e in _children(der, rs, re_):  # AttributeTypeAndValue: SEQUENCE
+            parts = _children(der, a_s, a_e) if atv_tag == 0x30 else []
+            if len(parts) != 2 or parts[0][0] != 0x06:
+                raise ValueError("subject: bad attribute")
+            (_, os_, oe), (vtag, vs, ve) = parts
+            if der[os_:oe] != _CN_OID:
+                continue
+            codec = _STRINGS.get(vtag)
+            try:
+                names.append(der[vs:ve].decode(codec) if codec else None)
+            except UnicodeDecodeError:
+                names.append(None)
+    return names
+
+
+def certificate_common_names(path: str | Path) -> list[str | None]:
+    """The common names (CN) in the subject of the first certificate of PEM file ``path``, in order.
+
+    Read with a small DER reader (standard library only): the subject is the sixth field of the
+    certificate's tbsCertificate, a sequence of sets of (OID, string) pairs. An entry is None where the value
+    is not a string type or not valid in its encoding.
+
+    Raises
+    ------
+    OSError
+        If the file cannot be read.
+    ValueError
+        If it holds no PEM certificate, or the certificate cannot be parsed.
+    """
+    data = Path(path).read_bytes()
+    m = _PEM_CERT.search(data)
+    if not m:
+        raise ValueError("it holds no certificate (no '-----BEGIN CERTIFICATE-----' block)")
+    try:
+        der = base64.b64decode(b"".join(m.group(1).split()), validate=True)
+    except ValueError:
+        raise ValueError("its certificate block is not valid base64") from None
+    try:
+        return _der_common_names(der)
+    except (ValueError, IndexError) as exc:
+        raise ValueError(f"its certificate cannot be parsed ({exc})") from None
+
+
+def check_certificate(path: str | Path, flag: str = "--tls-cert") -> list[str]:
+    """Problems with the certificate a process shows (its identity), each naming ``flag`` and the file.
+
+    The file must be a readable PEM certificate whose subject holds exactly one common name, and that name
+    must be a valid identity (:func:`check_identity`). Zenoh takes the first CN of a subject as the identity
+    access control matches, so a certificate with two would be taken for whoever the first names.
+    """
+    where = f"{flag}: {path}"
+    try:
+        names = certificate_common_names(path)
+    except OSError as exc:
+        return [f"{where} cannot be read ({exc.strerror or exc})"]
+    except ValueError as exc:
+        return [f"{where}: {exc}"]
+    fix = "have the run's CA issue it with the subject /CN=IDENTITY alone (docs/security.md, Certificates)"
+    if not names:
+        return [f"{where}: the certificate's subject has no common name (CN), which is the identity access "
+                f"control checks; {fix}"]
+    if len(names) > 1:
+        shown = ", ".join("CN=?" if n is None else f"CN={n}" for n in names)
+        first = "an unreadable name" if names[0] is None else repr(names[0])
+        return [f"{where}: the certificate's subject has {len(names)} common names ({shown}) where an identity "
+                f"needs exactly one: Zenoh would take it for the first, {first}; {fix}"]
+    (name,) = names
+    if name is None:
+        return [f"{where}: the certificate's common name is not readable text; {fix}"]
+    if not _IDENTITY.fullmatch(name):
+        return [f"{where}: the certificate's common name {name!r} is not a valid identity: an identity "
+                f"{_IDENTITY_RULE}; {fix}"]
+    return []
 
 
 def check_endpoints(endpoints: Iterable[str], flag: str, tls: TlsFiles, listening: bool) -> list[str]:
@@ -220,9 +378,12 @@ def access_control(runs: Sequence[str], subsystems: Sequence[str], ids: Identiti
     parties = [("the coordinator", ids.coordinator)] + [
         (f"subsystem{'s' if len(ns) > 1 else ''} {', '.join(ns)}", identity) for identity, ns in served.items()]
     seen: dict[str, str] = {}
-    for who, identity in parties:
+    for who, identity in parties + [("a watcher", w) for w in ids.watchers]:
         if not identity:
             raise ValueError(f"{who} has an empty identity")
+        if ids.by != "username":  # no certificate that cosim accepts could carry it
+            check_identity(identity, f"the identity of {who}")
+    for who, identity in parties:
         if identity in seen:
             raise ValueError(f"{who} and {seen[identity]} share the identity {identity!r}: give each its own "
                              "certificate common name (or user name)")

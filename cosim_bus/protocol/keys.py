@@ -33,7 +33,7 @@ _SEGMENT = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 
 def check_segment(value: str, what: str) -> str:
     """A run id or subsystem name usable as one key segment (no '/', '*', '$', '#', '?')."""
-    if not _SEGMENT.match(value):
+    if not _SEGMENT.fullmatch(value):
         raise ValueError(f"{what} {value!r} may hold only letters, digits, '_' and '-' (1 to 64)")
     return value
 

@@ -313,3 +313,11 @@ def test_random_bytes_raise_protocol_error_or_decode(data):
         assert exc.code in {"malformed", "unknown_kind", "schema", "too_large"}
     else:  # astronomically unlikely, but then it must be a message that re-encodes
         decode(encode(msg))
+
+
+@pytest.mark.parametrize("bad", ["A\n", "a b", "", "x" * 65, "a/b", "*"])
+def test_a_key_segment_is_the_whole_name(bad):
+    from cosim_bus.protocol import keys
+
+    with pytest.raises(ValueError, match="may hold only"):
+        keys.check_segment(bad, "subsystem name")
