@@ -19,13 +19,31 @@ an affine combination (``u = { from = ["z", "B.y"], gain = [1.0, -2.0], offset =
 by name: ``--set subsystem.A.parameters.fct=atan``, ``--set boundary.z.initial=10``, the bonds of a
 junction by subsystem: ``--set junction.node.bond.C1.initial=0.5``. Unknown keys are
 errors. :func:`load_system` raises one :class:`ConfigError` listing every problem it found.
+
+Bounds, checked before anything starts (an override's value is checked like the file's):
+
+- the file is UTF-8 text (a leading byte-order mark is allowed) of at most 16 MiB
+  (:data:`MAX_FILE_BYTES`, the wire limit of one message): a directory, another encoding or a larger file
+  is refused, naming the file;
+- no value nests arrays and inline tables more than 32 levels deep (:data:`MAX_DEPTH`; a matrix is 2);
+  a deeper one is refused naming its key, however deep it is;
+- ``[subsystem.parameters]`` travel to the subsystem in its describe request (msgpack), so every value
+  must be a string, a boolean, a 64-bit integer or a finite float (``nan`` and ``inf`` are never a valid
+  parameter: each is refused naming its place, ``subsystem.A.parameters.x0[0]``), or an array or table of
+  these; TOML dates and times are refused (write them as strings). One subsystem's parameters hold at most
+  100,000 values in all (:data:`MAX_PARAMETER_VALUES`, about 0.9 MB of float64, far below the wire
+  limit), and their encoding must fit in one message.
 """
 
 from __future__ import annotations
 
+import codecs
+import datetime
 import math
+import re
+import secrets
 import tomllib
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -33,6 +51,7 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from .errors import ConfigError
+from .protocol.codec import MAX_MESSAGE_BYTES
 
 __all__ = [
     "RunSettings",
@@ -48,7 +67,17 @@ __all__ = [
     "load_system",
     "parse_system",
     "apply_overrides",
+    "MAX_FILE_BYTES",
+    "MAX_DEPTH",
+    "MAX_PARAMETER_VALUES",
 ]
+
+#: The largest system file read: the wire limit of one message (16 MiB).
+MAX_FILE_BYTES = MAX_MESSAGE_BYTES
+#: The most levels of arrays and inline tables a value may nest (a vector: 1, a matrix: 2).
+MAX_DEPTH = 32
+#: The most values (numbers, strings, booleans) in one subsystem's parameters, all of them together.
+MAX_PARAMETER_VALUES = 100_000
 
 Name = Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_-]{0,63}$",
                             description="letters, digits, '_' and '-', starting with a letter or '_'")]
@@ -124,7 +153,11 @@ class SubsystemSpec(_Table):
     name: Name
     source: str = Field(description="'path/to/file.py:Class' or 'path/to/part.fmu' (relative to this file), or "
                                     "'module:Class'")
-    parameters: dict[str, Any] = Field(default_factory=dict)
+    parameters: dict[str, Any] = Field(
+        default_factory=dict, description="keyword arguments of the subsystem's class, sent to it in the "
+        "describe request: strings, booleans, 64-bit integers, finite numbers (never nan or inf), and arrays "
+        f"and tables of these; nested at most {MAX_DEPTH} levels deep, at most {MAX_PARAMETER_VALUES:,} "
+        "values in all")
     inputs: dict[str, str | InputLink] = Field(default_factory=dict)
     orders: dict[str, Annotated[int, Field(ge=0)]] = Field(
         default_factory=dict, description="relative orders the integrator expects, {output = q}: checked "
@@ -230,18 +263,58 @@ def load_system(path: str | Path, overrides: Sequence[str] = ()) -> SystemFile:
         Listing every problem, each naming its field and what to change.
     """
     path = Path(path)
+    text = _read_text(path)
     try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ConfigError(f"system file {path} does not exist") from None
+        raw = _loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"not valid TOML: {exc}", source=str(path)) from None
+    except ConfigError as exc:
+        raise ConfigError(exc.problems, source=str(path)) from None
     return SystemFile(parse_system(raw, overrides, source=str(path)), path.resolve())
+
+
+def _read_text(path: Path) -> str:
+    """The text of the system file ``path``: at most :data:`MAX_FILE_BYTES` of UTF-8."""
+    where = str(path)
+    try:
+        if path.is_dir():
+            raise IsADirectoryError(where)
+        with path.open("rb") as f:
+            data = f.read(MAX_FILE_BYTES + 1)  # bounded: a pipe or a device need not end
+    except (FileNotFoundError, NotADirectoryError):
+        raise ConfigError(f"system file {path} does not exist") from None
+    except IsADirectoryError:
+        tomls = sorted(path.glob("*.toml")) if path.is_dir() else []
+        example = f", e.g. {tomls[0]}" if tomls else ""
+        raise ConfigError(f"is a directory, not a system file (give a .toml file{example})", source=where) from None
+    except PermissionError:
+        raise ConfigError("cannot be read: permission denied", source=where) from None
+    except OSError as exc:
+        raise ConfigError(f"cannot be read: {exc.strerror or exc}", source=where) from None
+    if len(data) > MAX_FILE_BYTES:
+        try:
+            size = path.stat().st_size
+        except OSError:
+            size = 0
+        got = f"{size:,} bytes" if size > MAX_FILE_BYTES else f"more than {MAX_FILE_BYTES:,} bytes"
+        raise ConfigError(f"{got}; a system file may have at most {MAX_FILE_BYTES:,} bytes "
+                          f"({MAX_FILE_BYTES // 2**20} MiB)", source=where)
+    if data.startswith((codecs.BOM_UTF16_LE, codecs.BOM_UTF16_BE)):
+        raise ConfigError("not UTF-8 text: it starts with a UTF-16 byte-order mark; save it as UTF-8",
+                          source=where)
+    try:
+        return data.decode("utf-8-sig")  # a leading byte-order mark is dropped
+    except UnicodeDecodeError as exc:
+        at = exc.start + (len(codecs.BOM_UTF8) if data.startswith(codecs.BOM_UTF8) else 0)
+        line = data.count(b"\n", 0, at) + 1
+        raise ConfigError(f"not UTF-8 text (byte 0x{data[at]:02x} at offset {at}, line {line}); "
+                          "save it as UTF-8", source=where) from None
 
 
 def parse_system(raw: dict[str, Any], overrides: Sequence[str] = (), source: str | None = None) -> SystemConfig:
     """Validate an already-parsed system (a dict as from TOML) after applying ``overrides``."""
     problems = apply_overrides(raw, overrides)  # an override that cannot apply is left out, and listed
+    problems += check_values(raw)  # what cannot be handled or sent is cut out, and listed
     try:
         config = SystemConfig.model_validate(raw)
     except ValidationError as exc:
@@ -265,9 +338,12 @@ def apply_overrides(raw: dict[str, Any], overrides: Iterable[str]) -> list[str]:
             problems.append(f"--set {item!r}: expected TABLE.KEY=VALUE, e.g. --set run.t_end=100")
             continue
         try:
-            value = tomllib.loads(f"v = {text.strip()}")["v"]
+            value = _loads(f"v = {text.strip()}")["v"]
         except tomllib.TOMLDecodeError:
             value = text.strip()  # a bare word is a string: --set subsystem.A.parameters.fct=atan
+        except ConfigError as exc:
+            problems += [f"--set {key.strip()}: {p}" for p in exc.problems]
+            continue
         node: Any = raw
         for i, part in enumerate(parts[:-1]):
             if isinstance(node, list):
@@ -300,6 +376,320 @@ def apply_overrides(raw: dict[str, Any], overrides: Iterable[str]) -> list[str]:
     return problems
 
 
+# -- values that cannot be handled or sent --------------------------------------------------------------
+class _Cut:
+    """Stands in for a value already reported (too deep, too many values): nothing more is said about it."""
+
+    __slots__ = ()
+
+    def __repr__(self) -> str:
+        return "<reported>"
+
+    def __copy__(self) -> _Cut:
+        return self
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> _Cut:
+        return self
+
+
+_CUT = _Cut()
+
+
+@dataclass(frozen=True)
+class _TooDeep:
+    """What replaced, to read the file at all, an array or inline table ``depth`` levels deep."""
+
+    depth: int
+
+
+#: Reading a file that nests deeper than Python's recursion allows, the values that open this many levels
+#: down are replaced before parsing: far above MAX_DEPTH, so that whatever holds them is reported.
+_CUT_AT = 64
+_TOKEN = re.compile(r'"""|\'\'\'|["\'#\[\]{}=\n]')
+_BASIC_REST = re.compile(r'[^"\\\n]*(?:\\.[^"\\\n]*)*"?')
+_LITERAL_REST = re.compile(r"[^'\n]*'?")
+_BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
+
+
+def _loads(text: str) -> dict[str, Any]:
+    """``tomllib.loads``, also for arrays and inline tables nested too deep for its recursion.
+
+    Those are read with their deepest part replaced by a :class:`_TooDeep`, which :func:`check_values`
+    reports under the key that holds it.
+
+    Raises
+    ------
+    tomllib.TOMLDecodeError
+        The text is not TOML.
+    ConfigError
+        The text nests too deep to be read at all.
+    """
+    try:
+        return tomllib.loads(text)
+    except RecursionError:
+        pass
+    cut, depths = _cut_deep_values(text, _CUT_AT)
+    try:
+        data = tomllib.loads(cut)
+    except RecursionError:
+        raise ConfigError(f"arrays or inline tables nested too deep to read; at most {MAX_DEPTH} levels are "
+                          "accepted") from None
+    todo: list[Any] = [data]
+    while todo:
+        node = todo.pop()
+        items = node.items() if isinstance(node, dict) else enumerate(node)
+        for k, v in items:
+            if isinstance(v, str) and v in depths:
+                node[k] = _TooDeep(depths[v])
+            elif isinstance(v, dict | list):
+                todo.append(v)
+    return data
+
+
+def _end_of_multiline(text: str, pos: int, quotes: str) -> int:
+    """Where the multi-line string whose content starts at ``pos`` ends (after its closing quotes)."""
+    while True:
+        i = text.find(quotes, pos)
+        if i < 0:
+            return len(text)
+        if quotes == '"""':
+            j = i
+            while j > pos and text[j - 1] == "\\":
+                j -= 1
+            if (i - j) % 2:  # an escaped quote
+                pos = i + 1
+                continue
+        end = i + 3
+        while end < len(text) and end - i < 5 and text[end] == quotes[0]:  # up to two quotes of content
+            end += 1
+        return end
+
+
+def _cut_deep_values(text: str, at: int) -> tuple[str, dict[str, int]]:
+    """``text`` with each array or inline table that opens ``at`` levels down in a value replaced by a
+    placeholder string; and {placeholder: how many levels deep what it replaced was}.
+
+    A lexer just good enough for that: strings, comments, table headers and values; it runs only on a
+    file too deep for the parser, and the parser reads what it returns.
+    """
+    nonce = "\0" + secrets.token_hex(8)
+    pieces: list[str] = []
+    depths: dict[str, int] = {}
+    opens: list[str] = []  # the arrays and inline tables open here
+    in_value = False
+    cut_from, deepest, last, pos = -1, 0, 0, 0
+
+    def cut(end: int, newlines: bool) -> None:
+        name = f"{nonce}:{len(depths)}"
+        depths[name] = deepest - at
+        pieces.extend((text[last:cut_from], f'"\\u0000{name[1:]}"', "\n" * (text.count("\n", cut_from, end)
+                                                                          if newlines else 0)))
+
+    while m := _TOKEN.search(text, pos):
+        tok, pos = m.group(), m.end()
+        if tok in ('"""', "'''"):
+            pos = _end_of_multiline(text, pos, tok)
+        elif tok == '"':
+            pos = _BASIC_REST.match(text, pos).end()  # type: ignore[union-attr]  # it matches the empty string
+        elif tok == "'":
+            pos = _LITERAL_REST.match(text, pos).end()  # type: ignore[union-attr]
+        elif tok == "#":
+            nl = text.find("\n", pos)
+            pos = len(text) if nl < 0 else nl
+        elif not in_value:
+            in_value = tok == "="  # brackets before the "=" are a table header
+        elif tok in "[{":
+            opens.append(tok)
+            if cut_from < 0 and len(opens) == at + 1:
+                cut_from, deepest = m.start(), len(opens)
+            deepest = max(deepest, len(opens))
+        elif tok in "]}":
+            if opens:
+                opens.pop()
+            if cut_from >= 0 and len(opens) == at:
+                cut(pos, opens[-1] == "[")  # newlines may stand in an array, not in an inline table
+                last, cut_from = pos, -1
+        elif tok == "\n" and not opens:
+            in_value = False
+    if cut_from >= 0:  # never closed: the parser says so at the end
+        cut(len(text), False)
+        last = len(text)
+    pieces.append(text[last:])
+    return "".join(pieces), depths
+
+
+def _unsendable(value: Any) -> str | None:
+    """Why a scalar cannot be a parameter (JSON- and msgpack-clean, finite), or None."""
+    if value is None or isinstance(value, bool | str):
+        return None
+    if isinstance(value, int):
+        return None if -2**63 <= value < 2**63 else f"{value} is outside the 64-bit integer range"
+    if isinstance(value, float):
+        return None if math.isfinite(value) else f"{value!r} is not a finite number"
+    if isinstance(value, datetime.date | datetime.time):
+        kind = ("date-time" if isinstance(value, datetime.datetime) else
+                "date" if isinstance(value, datetime.date) else "time")
+        return f"{value.isoformat()} is a TOML {kind}, which cannot be sent to a subsystem; write it as a " \
+               f'string, "{value.isoformat()}"'
+    return f"a value of type {type(value).__name__} cannot be sent to a subsystem (strings, booleans, " \
+           "integers, finite numbers, and arrays and tables of these)"
+
+
+def _key(key: Any) -> str:
+    """A key as a dotted path shows it: quoted unless it is a bare TOML key."""
+    text = str(key)
+    return text if _BARE_KEY.match(text) else '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def _trail(trail: Sequence[Any]) -> str:
+    """``[0][1].a``: the place inside a value, from its indices and keys."""
+    return "".join(f"[{p}]" if isinstance(p, int) else f".{_key(p)}" for p in trail)
+
+
+_NESTED = (dict, list, tuple, _TooDeep)
+
+
+def _shape(value: Any) -> tuple[int, int]:
+    """How many levels of arrays and tables ``value`` nests, and how many scalars it holds.
+
+    Iterative: a value may be thousands of levels deep, or hold millions of values.
+    """
+    if isinstance(value, _TooDeep):
+        return value.depth, 0
+    if not isinstance(value, dict | list | tuple):
+        return 0, 1
+    depth = count = 0
+    stack: list[tuple[Any, int]] = [(value, 1)]
+    while stack:
+        node, d = stack.pop()
+        depth = max(depth, d)
+        children = list(node.values()) if isinstance(node, dict) else node
+        nested = [v for v in children if isinstance(v, _NESTED)]
+        count += len(children) - len(nested)
+        for v in nested:
+            if isinstance(v, _TooDeep):
+                depth = max(depth, d + v.depth)
+            else:
+                stack.append((v, d + 1))
+    return depth, count
+
+
+def _unsendable_in(value: Any, keep: int = 3) -> tuple[list[tuple[tuple[Any, ...], str]], int]:
+    """The place and the reason of the first ``keep`` scalars of ``value`` that cannot be sent, in the
+    order of the file, and how many there are in all. Iterative, on a value :func:`_shape` bounded."""
+    bad: list[tuple[tuple[Any, ...], str]] = []
+    n_bad = 0
+
+    def note(trail: tuple[Any, ...], why: str) -> None:
+        nonlocal n_bad
+        n_bad += 1
+        if len(bad) < keep:
+            bad.append((trail, why))
+
+    def enter(node: Any, trail: tuple[Any, ...]) -> Iterator[tuple[Any, Any]]:
+        if isinstance(node, dict):
+            for k in node:
+                if not isinstance(k, str):
+                    note(trail, f"key {k!r} is not a string")
+            return iter(node.items())
+        return enumerate(node)
+
+    if not isinstance(value, dict | list | tuple):
+        if (why := _unsendable(value)) is not None:
+            note((), why)
+        return bad, n_bad
+    stack = [(enter(value, ()), ())]
+    while stack:
+        items, trail = stack[-1]
+        for k, v in items:
+            if isinstance(v, dict | list | tuple):
+                stack.append((enter(v, (*trail, k)), (*trail, k)))
+                break
+            if (why := _unsendable(v)) is not None:
+                note((*trail, k), why)
+        else:
+            stack.pop()
+    return bad, n_bad
+
+
+def _entry_word(entry: Any, index: int) -> str:
+    """How a problem names an entry of an array table: by its name, else by its position."""
+    name = entry.get("name", entry.get("subsystem")) if isinstance(entry, dict) else None
+    return name if isinstance(name, str) else f"#{index + 1}"
+
+
+def check_values(raw: dict[str, Any]) -> list[str]:
+    """Values no table can hold, and parameters that cannot be sent; each is listed and taken out of ``raw``
+    (replaced by a stand-in the validation says nothing more about).
+
+    Every value nests at most :data:`MAX_DEPTH` levels; a subsystem's parameters hold only finite,
+    msgpack-clean values, at most :data:`MAX_PARAMETER_VALUES` of them, and fit in one message.
+    """
+    problems: list[str] = []
+    if not isinstance(raw, dict):
+        return problems
+
+    def walk(node: dict[str, Any] | list[Any], words: list[str], subsystem: bool) -> None:
+        items = node.items() if isinstance(node, dict) else enumerate(node)
+        for key, value in list(items):
+            word = _entry_word(value, key) if isinstance(key, int) else _key(key)
+            here = [*words, word]
+            if subsystem and key == "parameters" and isinstance(value, dict):
+                if not _parameters_ok(".".join(here), value):
+                    node[key] = _CUT  # type: ignore[index]
+                continue
+            tables = isinstance(value, dict) or (isinstance(value, list) and value and
+                                                 all(isinstance(e, dict) for e in value))
+            if tables and len(here) < 6:  # the file's own tables: descend, to name the key
+                walk(value, here, subsystem=len(here) == 2 and here[0] == "subsystem")
+                continue
+            depth, _ = _shape(value)
+            if depth > MAX_DEPTH:
+                problems.append(f"{'.'.join(here)}: nested {depth:,} levels deep; at most {MAX_DEPTH} are "
+                                "accepted")
+                node[key] = _CUT  # type: ignore[index]
+
+    def _parameters_ok(where: str, params: dict[str, Any]) -> bool:
+        """Check one subsystem's parameters; False when they are to be taken out as a whole."""
+        total, clean = 0, True
+        for name in list(params):
+            field = f"{where}.{_key(name)}"
+            depth, count = _shape(params[name])
+            if depth > MAX_DEPTH:
+                problems.append(f"{field}: nested {depth:,} levels deep; at most {MAX_DEPTH} are accepted")
+                params[name], clean = _CUT, False
+            elif count > MAX_PARAMETER_VALUES:
+                problems.append(f"{field}: {count:,} values; at most {MAX_PARAMETER_VALUES:,} are accepted")
+                params[name], clean = _CUT, False
+            else:
+                total += count
+                bad, n_bad = _unsendable_in(params[name])
+                problems.extend(f"{field}{_trail(trail)}: {why}" for trail, why in bad)
+                if n_bad > len(bad):
+                    problems.append(f"{field}: {n_bad - len(bad):,} more values like these")
+                clean = clean and not n_bad
+        if total > MAX_PARAMETER_VALUES:
+            problems.append(f"{where}: {total:,} values in all; at most {MAX_PARAMETER_VALUES:,} are accepted")
+            return False
+        if clean:  # what travels: the describe request carries them, a few hundred bytes besides
+            import msgpack
+
+            try:
+                size = len(msgpack.packb(params, use_bin_type=True))
+            except (TypeError, ValueError, OverflowError) as exc:
+                problems.append(f"{where}: cannot be encoded for the describe request: {exc}")
+                return False
+            room = MAX_MESSAGE_BYTES - 4096
+            if size > room:
+                problems.append(f"{where}: {size:,} bytes as msgpack; at most {room:,} fit in the describe "
+                                f"request ({MAX_MESSAGE_BYTES // 2**20} MiB with its other fields)")
+                return False
+        return True
+
+    walk(raw, [], subsystem=False)
+    return problems
+
+
 #: Models an entry can be validated as; pydantic names the member of a union in an error's location.
 _MODELS: dict[str, type[BaseModel]] = {m.__name__: m for m in (*_TABLES.values(), InputLink)}
 
@@ -320,6 +710,11 @@ def _fits(member: str, value: Any) -> bool:
     return not isinstance(value, dict | list)
 
 
+def _short(text: str, limit: int = 80) -> str:
+    """``text``, or its start and end around "...", when longer than ``limit``."""
+    return text if len(text) <= limit else f"{text[:limit // 2 - 2]} ... {text[-(limit // 2 - 3):]}"
+
+
 def _explain(exc: ValidationError, raw: dict[str, Any]) -> list[str]:
     """Turn pydantic's errors into lines that name the field as the user wrote it.
 
@@ -328,6 +723,8 @@ def _explain(exc: ValidationError, raw: dict[str, Any]) -> list[str]:
     """
     entries: list[tuple[str, list[tuple[str, bool]]]] = []
     for err in exc.errors():
+        if err.get("input") is _CUT and err["type"] != "extra_forbidden":
+            continue  # a value already reported (too deep, too many values)
         loc = list(err["loc"])
         words: list[str] = []
         model: type[BaseModel] = SystemConfig  # the table the last key belongs to
@@ -357,7 +754,7 @@ def _explain(exc: ValidationError, raw: dict[str, Any]) -> list[str]:
             line = f"{where}: required, but missing"
         else:
             got = err.get("input")
-            shown = "" if isinstance(got, dict | list) else f" (got {got!r})"
+            shown = "" if isinstance(got, dict | list) else f" (got {_short(repr(got))})"
             msg = err["msg"]  # lower-case only its first letter: it may quote a pattern
             line = f"{where}: {msg[:1].lower()}{msg[1:]}{shown}"
         entries.append((line, unions))
