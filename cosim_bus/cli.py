@@ -157,6 +157,12 @@ def _some(items: list[str], what: str = "") -> str:
     return ", ".join(items[:3]) + f", ..., {items[-1]} ({len(items)}{' ' + what if what else ''})"
 
 
+def _per_step(value: float | None, one: str, many: str) -> str:
+    """A number per step and what it counts, singular when it prints as 1: "1 round trip", "1.06 round trips"."""
+    text = _fmt(value)
+    return f"{text} {one if text == '1' else many}"
+
+
 def _finish(summary: Any, out: Path, plots_wanted: bool) -> int:
     plots = []
     if plots_wanted:
@@ -167,8 +173,8 @@ def _finish(summary: Any, out: Path, plots_wanted: bool) -> int:
     z = _some([f"{k} = {v:.6g}" for k, v in summary.final_z.items()], "boundary variables in summary.json")
     print(f"{summary.status}: {summary.message}" if summary.status != "completed" else
           f"completed: {summary.steps} steps in {summary.loop_s:.3g} s ({summary.steps_per_s:,.0f} steps/s), "
-          f"{summary.round_trips_per_step:.3g} round trips per step"
-          + (f" ({summary.queries_per_step:.3g} bus queries: the requests to "
+          f"{_per_step(summary.round_trips_per_step, 'round trip', 'round trips')} per step"
+          + (f" ({_per_step(summary.queries_per_step, 'bus query', 'bus queries')}: the requests to "
              + "; ".join(_some(g) for g in summary.batches.values()) + " go in one query per process)"
              if summary.batches else ""))
     if summary.coupling != "hold":
@@ -189,12 +195,43 @@ def _finish(summary: Any, out: Path, plots_wanted: bool) -> int:
 def _coupling_line(summary: Any) -> str:
     """How the coupling form did: passes per step, and what did not settle."""
     line = (f"coupling {summary.coupling} (order {summary.coupling_order}): "
-            f"{_fmt(summary.coupling_passes_per_step)} passes per step (subsystem steps per macro step, repeats "
-            f"counted); largest connection defect {_fmt(summary.coupling_max_defect)}")
+            f"{_per_step(summary.coupling_passes_per_step, 'pass', 'passes')} per step "
+            "(subsystem steps per macro step, repeats counted); "
+            f"largest connection defect {_fmt(summary.coupling_max_defect)}")
     if summary.coupling_unconverged_steps:
         line += (f"; {summary.coupling_unconverged_steps} step(s) kept unsettled after coordinator."
                  "coupling_max_passes passes")
     return line
+
+
+def _clear_earlier_run(out: Path) -> list[str]:
+    """Remove what an earlier run left in ``out`` that this one might not write again: its plots and its
+    services' logs (``logs/*.log``). Only in a directory that holds a run (results.csv or summary.json) and
+    only those files: results.csv and summary.json are rewritten by the new run, anything else stays.
+    Returns the files removed, relative to ``out``."""
+    from .plotting import PLOT_FILES
+
+    if not ((out / "results.csv").is_file() or (out / "summary.json").is_file()):
+        return []
+    removed = []
+    logs = out / "logs"
+    for path in [out / name for name in PLOT_FILES] + (sorted(logs.glob("*.log")) if logs.is_dir() else []):
+        if path.is_file():
+            path.unlink()
+            removed.append(path.relative_to(out).as_posix())
+    if logs.is_dir() and not any(logs.iterdir()):
+        logs.rmdir()  # a run with services makes it again
+    return removed
+
+
+def _start_in(out: Path, say: Any) -> None:
+    """Clear ``out`` of an earlier run's plots and logs, saying so."""
+    removed = _clear_earlier_run(out)
+    logs = sum(name.startswith("logs/") for name in removed)
+    items = [name for name in removed if not name.startswith("logs/")]
+    items += [f"logs/ ({logs} file{'s' if logs != 1 else ''})"] if logs else []
+    if items:
+        say(f"  removed from {out}/ what an earlier run left there: {', '.join(items)}")
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -220,12 +257,14 @@ def cmd_run(args: argparse.Namespace) -> int:
                 co = memory_coordinator(system)
                 co.handshake()
                 say(f"cosim run {args.system}  (transport: memory, run {co.run_id})")
+                _start_in(out, say)
                 on_ready(co)
                 summary = co.run(out, progress)
             else:
                 from .runtime.distributed import run_embedded
 
                 say(f"cosim run {args.system}  (transport: zenoh, one process per subsystem)")
+                _start_in(out, say)
                 faults = FaultPolicy(reconnect=args.reconnect, resume=args.resume_wait)
                 co, summary = run_embedded(system, out, wait=args.wait, timeout=args.timeout, faults=faults,
                                            progress=progress, group_by_source=args.group_by_source,
@@ -308,6 +347,7 @@ def cmd_coordinate(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("runs") / Path(args.system).stem
     say = (lambda line: None) if args.quiet else print
     say(f"cosim coordinate {args.system}  (run {args.run!r})")
+    _start_in(out, say)
     ready: list[Any] = []
 
     def on_ready(c: Any) -> None:
@@ -501,7 +541,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"cosim-bus {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    def bus_flags(p: argparse.ArgumentParser) -> None:
+    def bus_flags(p: argparse.ArgumentParser, router_wait: bool = True) -> None:
         g = p.add_argument_group("bus (as in zenoh's own tools)")
         g.add_argument("-m", "--mode", choices=["peer", "client", "router"], help="Zenoh session mode")
         g.add_argument("-e", "--connect", action="append", default=[], metavar="LOCATOR",
@@ -511,8 +551,9 @@ def build_parser() -> argparse.ArgumentParser:
         g.add_argument("-c", "--config", metavar="FILE", help="a Zenoh JSON5 configuration file")
         g.add_argument("--multicast-scouting", action="store_true",
                        help="discover peers by multicast (off unless given)")
-        g.add_argument("--router-wait", type=float, default=30.0, metavar="S",
-                       help="in client mode, keep trying to reach the router for S seconds (default 30)")
+        if router_wait:  # a router waits for no router
+            g.add_argument("--router-wait", type=float, default=30.0, metavar="S",
+                           help="in client mode, keep trying to reach the router for S seconds (default 30)")
         g = p.add_argument_group("TLS (endpoints tls/HOST:PORT; see docs/security.md)")
         g.add_argument("--tls-ca", metavar="PEM", help="the CA certificate to trust: a router's certificate "
                        "must be signed by it, and with --tls-cert/--tls-key so must every client's (mutual TLS)")
@@ -522,7 +563,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     def system_flags(p: argparse.ArgumentParser) -> None:
         p.add_argument("system", metavar="SYSTEM.toml")
-        p.add_argument("--out", metavar="DIR", help="output directory (default: runs/<system name>)")
+        p.add_argument("--out", metavar="DIR", help="output directory (default: runs/<SYSTEM without .toml>, "
+                       "e.g. runs/fig6a for examples/paper/fig6a.toml; files of the same name in two folders "
+                       "share it: give one of them --out). The plots and logs/*.log an earlier run left in DIR "
+                       "are removed when the new run starts")
         p.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE",
                        help="override a value of the system file, e.g. --set coordinator.n=10 (repeatable)")
         p.add_argument("--no-plots", action="store_true", help="write no PNG plots")
@@ -548,7 +592,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("coordinate", help="run the coordinator (BCC) against services already on the bus")
     system_flags(p)
-    p.add_argument("--run", default="default", metavar="RUN", help="run id shared with the services")
+    p.add_argument("--run", default="default", metavar="RUN",
+                   help="run id shared with the services (default: default)")
     p.add_argument("--stop-services", action="store_true", help="tell the services to stop at the end")
     bus_flags(p)
     p.set_defaults(func=cmd_coordinate)
@@ -575,7 +620,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_serve)
 
     p = sub.add_parser("router", help="a Zenoh router (a session in router mode)")
-    bus_flags(p)
+    bus_flags(p, router_wait=False)
     p.set_defaults(func=cmd_router)
 
     p = sub.add_parser("watch", help="print the live status a coordinator publishes for a run")

@@ -661,11 +661,15 @@ def inspect_fmu(path: Path, name: str | None = None) -> tuple[str, list[str]]:
                         and n.split("/")[1]})
     kind = f"Model Exchange ({md.model_identifier})" if md.model_identifier else "no Model Exchange"
     parameters = [_start_text(v) for v in md.variables if v.causality == "parameter"]
+    states = [f"{x.name} = {x.start:g}" if x.start is not None else x.name for x in md.states]
     lines = [f"{path.name}: {md.model_name or '?'}, FMI {md.fmi_version} {kind}; binaries: "
              f"{', '.join(platforms) or 'none'}",
-             f"  inputs: {', '.join(v.name for v in md.inputs) or '(none)'}",
-             f"  parameters (set with start = {{ ... }}): {', '.join(parameters) or '(none)'}",
-             "  outputs:"]
+             f"  inputs: {', '.join(v.name for v in md.inputs) or 'none'}",
+             f"  parameters (set with start = {{ ... }}): {', '.join(parameters)}" if parameters else
+             '  parameters: none (no variable of causality "parameter" in modelDescription.xml)']
+    if states:
+        lines.append(f"  start values of the states (set with start = {{ ... }}): {', '.join(states)}")
+    lines.append("  outputs:")
     orders = {}
     for y in md.outputs:
         chain, top = md.chain(y)

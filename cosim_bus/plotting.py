@@ -8,7 +8,10 @@ import numpy as np
 
 from .runtime.results import read_results
 
-__all__ = ["plot_run"]
+__all__ = ["PLOT_FILES", "plot_run"]
+
+#: the files :func:`plot_run` writes into a run directory
+PLOT_FILES = ("z.png", "s.png", "g.png", "outputs.png")
 
 
 def plot_run(run_dir: Path) -> list[Path]:

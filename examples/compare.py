@@ -95,6 +95,17 @@ def order(coarse: float, fine: float, ratio: float = 10.0) -> float:
     return math.log(coarse / fine) / math.log(ratio) if coarse > 0 and fine > 0 else math.nan
 
 
+def constraints_text(index: Mapping[str, int]) -> str:
+    """A run's constraints and their index (``summary.index``) for a heading: "constraint g (index 3)",
+    "constraints a (index 2), b (1)"."""
+    items = list(index.items())
+    if not items:
+        return "no constraints"
+    first, *rest = items
+    return (f"constraint{'s' if rest else ''} {first[0]} (index {first[1]})"
+            + "".join(f", {name} ({r})" for name, r in rest))
+
+
 def markdown(rows: Sequence[Mapping[str, Any]], columns: Sequence[tuple[str, str, str]]) -> str:
     """A table: ``columns`` are (key, heading, format)."""
     lines = ["| " + " | ".join(h for _, h, _ in columns) + " |", "|" + "---|" * len(columns)]

@@ -56,3 +56,32 @@ def test_command_parses_and_names_real_files(where, text):
     target = getattr(args, "target", None)
     if target and "/" in target.rpartition(":")[0]:
         assert (ROOT / target.rpartition(":")[0]).is_file(), f"{where}: {target} does not exist"
+
+
+#: the guides whose commands are bare `cosim` and `python`: each says first how those are found
+GUIDES = [ROOT / "README.md", ROOT / "bench" / "README.md", ROOT / "docs" / "multi-machine.md",
+          *sorted((ROOT / "examples").glob("*/README.md"))]
+_BARE = re.compile(r"^(?:\$ )?(?:cosim|python) ")
+
+
+def _first_bare_command(lines: list[str]) -> int | None:
+    """The line number of the first bare `cosim`/`python` command of a ```sh block or after `$ `."""
+    block = None
+    for i, line in enumerate(lines):
+        if line.startswith("```"):
+            block = None if block is not None else line[3:].strip()
+        elif (block == "sh" or line.startswith("$ ")) and _BARE.match(line):
+            return i
+    return None
+
+
+@pytest.mark.parametrize("doc", GUIDES, ids=[str(d.relative_to(ROOT)) for d in GUIDES])
+def test_a_guide_says_to_activate_the_virtual_environment_before_its_commands(doc):
+    lines = doc.read_text(encoding="utf-8").splitlines()
+    first = _first_bare_command(lines)
+    assert first is not None, f"{doc.relative_to(ROOT)} shows no bare command: drop it from GUIDES"
+    said = next((i for i, line in enumerate(lines) if "`. .venv/bin/activate`" in line), None)
+    assert said is not None and said < first, \
+        f"{doc.relative_to(ROOT)}:{first + 1}: say before it that the commands need `. .venv/bin/activate`"
+    if doc.name == "README.md" and doc.parent == ROOT:  # right after the Quick start
+        assert lines.index("## Quick start") < said < lines.index("## Across machines")

@@ -207,7 +207,7 @@ def markdown(table: dict[str, Any]) -> str:
     for form in ("scalar", "vector"):
         sel = [r for r in table["rows"] if r["form"] == form]
         if sel:
-            out.append(f"**{form} form** (`{form}.toml`, constraints {sel[0]['index']})\n\n"
+            out.append(f"**{form} form** (`{form}.toml`, {compare.constraints_text(sel[0]['index'])})\n\n"
                        + compare.error_table(sel, KEYS[form], LATE[form]))
     return "\n\n".join(out)
 

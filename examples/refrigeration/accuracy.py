@@ -153,7 +153,8 @@ def markdown(table: dict[str, Any]) -> str:
         if sel:
             name = "branch.toml" if form == "vector" else "branch_reduced.toml"
             trips = ", ".join(f"{r['round_trips_per_step']:.2f}" for r in sel)
-            out.append(f"**{form} form** (`{name}`, constraints {sel[0]['index']}; round trips per step {trips})"
+            out.append(f"**{form} form** (`{name}`, {compare.constraints_text(sel[0]['index'])}; round trips per "
+                       f"step {trips})"
                        "\n\n" + compare.error_table(sel, KEYS[form], ("A.p", "line.mdot")))
     return "\n\n".join(out)
 

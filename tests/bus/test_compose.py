@@ -30,6 +30,12 @@ def test_compose_commands_parse_and_name_real_files():
                       for n in parser.parse_args(s["command"]).name}
             assert served == {s.name for s in system.config.subsystems}
     assert runs == {"demo"}
+    # the demo ends with the coordinator: the guide's command stops the rest then, and the coordinator is the
+    # first to exit (it does not stop the services, whose exit would end the demo before its plots)
+    assert not parser.parse_args(services["coordinator"]["command"]).stop_services
+    guide = (ROOT / "docs" / "multi-machine.md").read_text()
+    assert "docker compose up --build --exit-code-from coordinator " in guide
+    assert "docker compose up --build --exit-code-from coordinator\n" in (ROOT / "docker-compose.yml").read_text()
     dockerfile = (ROOT / "Dockerfile").read_text()
     for line in dockerfile.splitlines():
         if line.startswith("COPY "):

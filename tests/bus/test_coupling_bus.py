@@ -27,7 +27,8 @@ def test_zenoh_equals_memory(coupling, zquery, tmp_path):
             "--set", f"coordinator.zquery={zquery}", "--set", "run.t_end=3")
     run_case("fig6a", tmp_path / "mem", "--transport", "memory", *args)
     proc = run_case("fig6a", tmp_path / "bus", *args)
-    assert f"coupling {coupling} (order 2)" in proc.stdout and "passes per step" in proc.stdout
+    assert f"coupling {coupling} (order 2)" in proc.stdout
+    assert " per step (subsystem steps per macro step" in proc.stdout
     _, a = results(tmp_path / "mem")
     _, b = results(tmp_path / "bus")
     assert a.shape == b.shape == (31, 7)

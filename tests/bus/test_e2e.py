@@ -175,7 +175,7 @@ def test_watch_prints_live_status(procs: Processes, router, tmp_path):
                  "--out", str(tmp_path / "out"), "--no-plots", "--set", "run.t_end=50")
     assert proc.returncode == 0, proc.stdout + proc.stderr
     out, _ = watch.communicate(timeout=30)
-    assert "[running] step 0/500" in out
+    assert out.count("[running] step 0/500") == 1, out  # once, though step 0's row follows the status
     assert "[completed] step 500/500: completed 500 steps" in out
 
 

@@ -33,6 +33,8 @@ def check_published(rows, markdown, name: str, keys) -> None:
             assert got[key] == pytest.approx(kept[key], rel=1e-4), (got.get("form"), got["dt"], key)
     readme = (EXAMPLES / name / "README.md").read_text(encoding="utf-8")
     assert f"python examples/{name}/accuracy.py" in readme
+    for heading in (ln for ln in markdown(committed).splitlines() if ln.startswith("**")):
+        assert "{" not in heading and heading in readme, heading  # e.g. the constraints, named in words
     want = [ln for ln in markdown(committed).splitlines() if ln.startswith("| 0.")]
     have = [ln for ln in readme.splitlines() if ln.startswith("| 0.")]
     assert len(have) == len(want), "the README's accuracy tables do not match accuracy.json"

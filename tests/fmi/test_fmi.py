@@ -107,7 +107,7 @@ def test_a_run_with_the_fmu_equals_the_python_subsystem(fmu_path, tmp_path, zque
     named = (["--set", f"subsystem.A.source={json.dumps(str(fmu_path))}"] if form == "file" else
              ["--set", "subsystem.A.source=cosim_bus.fmi:FMU",
               "--set", f"subsystem.A.parameters.fmu={json.dumps(str(fmu_path))}"])
-    fmu = cosim("run", "examples/fmu/fig6a.toml", "--out", str(tmp_path / "fmu"), *common, *named)
+    fmu = cosim("run", "examples/fmu/fig6a_fmu.toml", "--out", str(tmp_path / "fmu"), *common, *named)
     assert py.returncode == 0 and fmu.returncode == 0, fmu.stdout + fmu.stderr
     assert "outputs y (q=2)" in fmu.stdout
     np.testing.assert_array_equal(results(tmp_path / "fmu"), results(tmp_path / "py"))
@@ -118,7 +118,7 @@ def test_over_zenoh_the_fmu_runs_in_its_own_service_process(fmu_path, tmp_path):
     system file's folder; the results equal the memory run's."""
     (tmp_path / "sys").mkdir()
     (tmp_path / "sys" / "paper_a.fmu").write_bytes(fmu_path.read_bytes())
-    text = (ROOT / "examples" / "fmu" / "fig6a.toml").read_text().replace(
+    text = (ROOT / "examples" / "fmu" / "fig6a_fmu.toml").read_text().replace(
         "../../services/", f"{ROOT / 'services'}/")
     (tmp_path / "sys" / "fig6a.toml").write_text(text)
     mem = cosim("run", str(tmp_path / "sys" / "fig6a.toml"), "--out", str(tmp_path / "mem"), "--no-plots",
@@ -187,12 +187,12 @@ def test_a_wrong_fmu_stops_the_run_before_step_0(tmp_path, transport):
     """Named as the source, an FMU that cannot work is refused with the system file, before any process
     starts; named as a parameter, by the service's answer to the describe request."""
     (tmp_path / "text.fmu").write_text("hello")
-    proc = cosim("run", "examples/fmu/fig6a.toml", "--out", str(tmp_path / "out"), "--transport", transport,
+    proc = cosim("run", "examples/fmu/fig6a_fmu.toml", "--out", str(tmp_path / "out"), "--transport", transport,
                  "--set", f"subsystem.A.source={json.dumps(str(tmp_path / 'text.fmu'))}")
     assert proc.returncode == 2, proc.stdout + proc.stderr
     assert "subsystem.A.source: text.fmu: it is not an FMU (not a zip archive)" in proc.stderr
     assert "started A" not in proc.stdout
-    proc = cosim("run", "examples/fmu/fig6a.toml", "--out", str(tmp_path / "out"), "--transport", transport,
+    proc = cosim("run", "examples/fmu/fig6a_fmu.toml", "--out", str(tmp_path / "out"), "--transport", transport,
                  "--set", "subsystem.A.source=cosim_bus.fmi:FMU",
                  "--set", f"subsystem.A.parameters.fmu={json.dumps(str(tmp_path / 'text.fmu'))}")
     assert proc.returncode == 2, proc.stdout + proc.stderr
@@ -202,7 +202,7 @@ def test_a_wrong_fmu_stops_the_run_before_step_0(tmp_path, transport):
 
 
 def test_a_missing_fmu_file_is_a_configuration_error(tmp_path):
-    proc = cosim("run", "examples/fmu/fig6a.toml", "--out", str(tmp_path / "out"), "--transport", "memory",
+    proc = cosim("run", "examples/fmu/fig6a_fmu.toml", "--out", str(tmp_path / "out"), "--transport", "memory",
                  "--set", "subsystem.A.source=nope.fmu")
     assert proc.returncode == 2
     assert f"subsystem.A.source: file {ROOT / 'examples' / 'fmu' / 'nope.fmu'} does not exist" in proc.stderr
@@ -257,8 +257,13 @@ def test_cosim_fmu_tells_what_an_fmu_offers_and_gives_its_table(fmu_path, tmp_pa
     assert proc.returncode == 0, proc.stderr
     lines = proc.stdout.splitlines()
     assert lines[0] == "paper_a.fmu: PaperA, FMI 2.0 Model Exchange (paper_a); binaries: linux64"
+    # its only variables of causality parameter would be listed here; what start = { ... } can set is its states
+    assert lines[2:4] == ['  parameters: none (no variable of causality "parameter" in modelDescription.xml)',
+                          "  start values of the states (set with start = { ... }): x1 = 1, x2 = 1, x3 = 1"]
     assert "    y  relative order 2: y = x1, y' = x2, y'' = der(x2) (depends on u)" in lines
     assert "  3 continuous states, no event indicators; directional derivatives: yes" in lines
+    readme = (ROOT / "examples" / "fmu" / "README.md").read_text()
+    assert f"```\n{proc.stdout}```" in readme  # the README shows this report as it is
     table = "\n".join(line[2:] for line in lines[lines.index("as a subsystem of a system file:") + 1:])
     assert table.startswith('[[subsystem]]\nname = "A"\nsource = "paper_a.fmu"\n') and "orders = { y = 2 }" in table
     # the table, its inputs filled in, replaces the Python A of the paper's system and runs
@@ -298,6 +303,7 @@ def test_start_values_of_every_type(end_stop):
     assert stiff.derivatives()["y"][0] == pytest.approx(1.05, abs=1e-3)  # rests at 1 + u/k
     report = cosim("fmu", str(end_stop)).stdout
     assert "  parameters (set with start = { ... }): k = 10 (Real), enabled = true (Boolean)" in report
+    assert "  start values of the states (set with start = { ... }): x = 0" in report
     for start, message in [({"enabled": 1}, "'enabled' is a Boolean variable; give true or false, not 1"),
                            ({"k": True}, "'k' is a Real variable; give a number, not True")]:
         with pytest.raises(ValueError) as exc:

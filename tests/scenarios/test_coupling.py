@@ -138,7 +138,7 @@ def test_the_console_warns_before_an_extrapolation_outside_the_stable_region(tmp
     assert proc.returncode == 0, proc.stderr
     assert "coupling extrapolate (order 1)" in proc.stdout
     assert "warning: coupling = \"extrapolate\"" in proc.stdout and "lambda >= 2 dt" in proc.stdout
-    assert "passes per step" in proc.stdout
+    assert "1 pass per step (subsystem steps per macro step" in proc.stdout
 
 
 def test_the_coupling_example_of_the_readme(tmp_path):
