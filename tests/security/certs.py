@@ -54,13 +54,16 @@ class Authority:
         self.ca = folder / f"{name}.pem"
         self.ca.write_bytes(self._cert.public_bytes(serialization.Encoding.PEM))
 
-    def issue(self, cn: str) -> Identity:
-        """A leaf certificate with common name ``cn``, valid as server and client for localhost/127.0.0.1."""
+    def issue(self, cn: str, subject: x509.Name | None = None, stem: str | None = None) -> Identity:
+        """A leaf certificate with common name ``cn``, valid as server and client for localhost/127.0.0.1.
+
+        ``subject``: the subject exactly as given instead (a CA that signs whatever a request carries);
+        ``stem``: the files' name instead of <authority>-<cn>."""
         key = ec.generate_private_key(ec.SECP256R1())
         now = dt.datetime.now(dt.UTC)
         cert = (
             x509.CertificateBuilder()
-            .subject_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, cn)]))
+            .subject_name(subject if subject is not None else x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, cn)]))
             .issuer_name(self._cert.subject)
             .public_key(key.public_key())
             .serial_number(x509.random_serial_number())
@@ -75,8 +78,8 @@ class Authority:
                            critical=False)
             .sign(self._key, hashes.SHA256())
         )
-        stem = self.folder / f"{self.name}-{cn}"
-        cert_path, key_path = stem.with_suffix(".pem"), stem.with_suffix(".key")
+        base = self.folder / (stem if stem is not None else f"{self.name}-{cn}")
+        cert_path, key_path = base.with_suffix(".pem"), base.with_suffix(".key")
         cert_path.write_bytes(cert.public_bytes(serialization.Encoding.PEM))
         key_path.write_bytes(key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
                                                serialization.NoEncryption()))

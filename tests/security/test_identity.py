@@ -21,8 +21,6 @@ such certificates from existing.
 from __future__ import annotations
 
 import base64
-import datetime as dt
-import ipaddress
 import warnings
 from pathlib import Path
 
@@ -31,7 +29,7 @@ from cryptography import x509
 from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.name import _ASN1Type
-from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
+from cryptography.x509.oid import NameOID
 
 from cosim_bus.protocol import DescribeReply, DescribeRequest, decode, encode, keys
 from cosim_bus.security import (
@@ -60,31 +58,8 @@ def _cn(value: str, kind: _ASN1Type | None = None) -> x509.NameAttribute:
 
 def _sign(ca: Authority, stem: str, subject: x509.Name) -> tuple[Path, Path]:
     """A client/server certificate with ``subject`` exactly, signed by ``ca`` (valid for localhost), and its key."""
-    key = ec.generate_private_key(ec.SECP256R1())
-    now = dt.datetime.now(dt.UTC)
-    ca_key, ca_cert = ca._key, ca._cert  # the run's CA signing whatever subject it is given
-    cert = (
-        x509.CertificateBuilder()
-        .subject_name(subject)
-        .issuer_name(ca_cert.subject)
-        .public_key(key.public_key())
-        .serial_number(x509.random_serial_number())
-        .not_valid_before(now - dt.timedelta(minutes=5))
-        .not_valid_after(now + dt.timedelta(days=1))
-        .add_extension(x509.SubjectAlternativeName([
-            x509.DNSName("localhost"), x509.IPAddress(ipaddress.ip_address("127.0.0.1"))]), critical=False)
-        .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
-        .add_extension(x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH]),
-                       critical=False)
-        .add_extension(x509.AuthorityKeyIdentifier.from_issuer_public_key(ca_key.public_key()), critical=False)
-        .sign(ca_key, hashes.SHA256())
-    )
-    cert_path, key_path = ca.folder / f"{stem}.pem", ca.folder / f"{stem}.key"
-    cert_path.write_bytes(cert.public_bytes(serialization.Encoding.PEM))
-    key_path.write_bytes(key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
-                                           serialization.NoEncryption()))
-    key_path.chmod(0o600)
-    return cert_path, key_path
+    got = ca.issue(stem, subject=subject, stem=stem)
+    return got.cert, got.key
 
 
 def _mallory(pki: PKI) -> tuple[Path, Path]:
