@@ -103,6 +103,14 @@ class Coordinator:
         self.descriptions: dict[str, DescribeReply] = self.exchange.descriptions
         self.coupling: Coupling | None = None
 
+    def _units(self) -> dict[str, str]:
+        """The unit of each results column that has one: boundary variables from the system file, outputs from
+        the subsystems' descriptions."""
+        units = {f"z.{b.name}": b.unit for b in self.config.boundaries if b.unit}
+        for name, desc in self.descriptions.items():
+            units.update({f"{name}.{o.name}": o.unit for o in desc.outputs if o.unit})
+        return units
+
     def _unstable(self, lead: str = ". ") -> str:
         """For a run with an extrapolated coupling that diverged: why (lambda against dt, the defect's growth)."""
         c = self.coupling
@@ -286,6 +294,7 @@ class Coordinator:
             batches=self.exchange.batches,
             interruptions=list(self.exchange.interruptions), diagnosis=diagnosis,
             failed_step=failed_step, subsystem=culprit,
+            units=self._units(),
             config=self.config.model_dump(mode="json", by_alias=True),
         )
         write_summary(out_dir / "summary.json", summary)

@@ -101,6 +101,7 @@ class RunSummary:
     diagnosis: str = ""  # for a run that diverged or did not converge: which parameter to change
     failed_step: int | None = None
     subsystem: str | None = None
+    units: dict[str, str] = field(default_factory=dict)  # results column -> unit, where the ports declare one
     config: dict[str, Any] = field(default_factory=dict)
 
 
