@@ -8,6 +8,7 @@ This module stays light: importing ``cosim_bus`` (or ``cosim_bus.numerics``) loa
 pydantic nor msgpack.
 """
 
+from .api import Result, simulate
 from .errors import (
     ConfigError,
     CosimError,
@@ -28,6 +29,8 @@ PROTOCOL_VERSION = 2
 
 __all__ = [
     "PROTOCOL_VERSION",
+    "Result",
+    "simulate",
     "ConfigError",
     "Description",
     "Input",

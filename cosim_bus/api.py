@@ -1,0 +1,194 @@
+"""Run a system from Python and get its results as arrays: :func:`simulate` and its :class:`Result`.
+
+::
+
+    import cosim_bus
+
+    result = cosim_bus.simulate("examples/paper/fig6a.toml")
+    result.t, result.z["z"], result.g["g"], result["A.y"], result.summary.converged
+
+This module stays light at import: numpy, the configuration, the coordinator and the transports
+(pydantic, msgpack, zenoh) are imported when :func:`simulate` is called.
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+import tempfile
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from types import MappingProxyType
+from typing import TYPE_CHECKING, Any, Literal
+
+from .errors import ConfigError
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from .runtime.results import RunSummary
+
+__all__ = ["Result", "simulate"]
+
+Transport = Literal["memory", "zenoh"]
+_TRANSPORTS = ("memory", "zenoh")
+
+
+@dataclass(frozen=True, eq=False)
+class Result:
+    """The results of one run: one row per completed step (step 0, the initial state, included).
+
+    ``columns`` maps every column of ``results.csv`` to a read-only array (``t``, ``z.<boundary>``,
+    ``s.<constraint>``, ``g.<constraint>``, ``<subsystem>.<output>``, ``remnant``); ``result[name]`` is
+    ``result.columns[name]``. ``z``, ``s`` and ``g`` hold the same arrays by boundary or constraint name
+    (``result.z["z"]``), ``outputs`` by ``<subsystem>.<output>``. A run that diverged or failed keeps the
+    steps it completed: see ``status`` and ``summary.message``.
+    """
+
+    t: np.ndarray
+    columns: Mapping[str, np.ndarray]
+    z: Mapping[str, np.ndarray]
+    s: Mapping[str, np.ndarray]
+    g: Mapping[str, np.ndarray]
+    outputs: Mapping[str, np.ndarray]
+    summary: RunSummary
+    out: Path | None  # the run's directory (results.csv, summary.json, logs/), or None if it was temporary
+
+    @property
+    def status(self) -> str:
+        """``completed``, ``diverged`` or ``failed``."""
+        return self.summary.status
+
+    @property
+    def converged(self) -> bool:
+        """Completed, with late max |g| and |s| below the tolerance."""
+        return self.summary.converged
+
+    @property
+    def names(self) -> list[str]:
+        """The column names, in the order of ``results.csv``."""
+        return list(self.columns)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        try:
+            return self.columns[name]
+        except KeyError:
+            raise KeyError(f"no column {name!r}; the columns are {', '.join(self.columns)}") from None
+
+    def __contains__(self, name: object) -> bool:
+        return name in self.columns
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.columns)
+
+    def __len__(self) -> int:
+        """The number of rows (completed steps + 1 for the initial state; 0 if no step was written)."""
+        return len(self.t)
+
+    def __repr__(self) -> str:
+        return (f"Result(status={self.status!r}, converged={self.converged}, rows={len(self)}, "
+                f"columns={self.names!r}, out={None if self.out is None else str(self.out)!r})")
+
+
+def simulate(system: str | os.PathLike[str] | Mapping[str, Any], *, transport: Transport = "memory",
+             out: str | os.PathLike[str] | None = None, overrides: Sequence[str] = (),
+             wait: float = 30.0, timeout: float = 2.0) -> Result:
+    """Run a system and return its results as arrays, as ``cosim run`` does on the command line.
+
+    Parameters
+    ----------
+    system
+        A system file (TOML), or the dict such a file parses into. A dict's relative ``source`` paths
+        resolve against the current directory; a file's against the file's folder.
+    transport
+        ``"memory"``: every subsystem in this process. ``"zenoh"``: each subsystem in its own
+        ``cosim serve`` process on a Zenoh bus on 127.0.0.1, started and stopped here.
+    out
+        The directory for ``results.csv``, ``summary.json`` (and ``logs/`` for zenoh), kept afterwards.
+        ``None``: a temporary directory, removed once the results are read.
+    overrides
+        ``"TABLE.KEY=VALUE"`` strings, as ``cosim run --set`` takes: ``("coordinator.lambda=0.2",)``.
+    wait, timeout
+        Zenoh only: seconds to wait for the subsystems to come up, and for each reply.
+
+    Returns
+    -------
+    Result
+        Also for a run that diverged or failed (``result.status``, ``result.summary.message``), with the
+        steps it completed.
+
+    Raises
+    ------
+    ConfigError
+        The system, an override or an argument is wrong (what ``cosim run`` exits 2 for); nothing ran.
+    """
+    if transport not in _TRANSPORTS:
+        raise ConfigError(f"transport: expected 'memory' or 'zenoh', got {transport!r}")
+    overrides = (overrides,) if isinstance(overrides, str) else tuple(overrides)
+    source, loaded = _load(system, overrides)
+    if out is None:
+        with tempfile.TemporaryDirectory(prefix="cosim-") as tmp:
+            return _run(loaded, Path(tmp), transport, source, wait, timeout, keep=False)
+    return _run(loaded, Path(out), transport, source, wait, timeout, keep=True)
+
+
+def _load(system: Any, overrides: tuple[str, ...]) -> tuple[str | None, Any]:
+    """Where the system came from (for the messages) and the validated ``SystemFile``."""
+    from .config import SystemFile, load_system, parse_system
+
+    if isinstance(system, Mapping):
+        return None, SystemFile(parse_system(copy.deepcopy(dict(system)), overrides))
+    if isinstance(system, str | os.PathLike):
+        return os.fspath(system), load_system(system, overrides)
+    raise ConfigError(f"system: expected a path to a system file or a dict, got {type(system).__name__}")
+
+
+def _run(system: Any, out: Path, transport: str, source: str | None, wait: float, timeout: float,
+         keep: bool) -> Result:
+    try:
+        if transport == "memory":
+            from .runtime.local import memory_coordinator
+
+            co = memory_coordinator(system)
+            co.handshake()
+            summary = co.run(out)
+        else:
+            from .runtime.distributed import run_embedded
+
+            co, summary = run_embedded(system, out, wait=wait, timeout=timeout)
+    except ConfigError as exc:
+        if source is None or exc.source is not None:
+            raise
+        raise ConfigError(exc.problems, source=source) from None
+    return _result(out, co.plan, summary, out if keep else None)
+
+
+def _result(out: Path, plan: Any, summary: RunSummary, kept: Path | None) -> Result:
+    """Read ``out/results.csv`` into arrays, grouped by the run's plan."""
+    import numpy as np
+
+    from .runtime.results import read_results
+
+    path = out / "results.csv"
+    if path.is_file():
+        header, rows = read_results(path)
+    else:  # ended before its first row
+        header, rows = plan.columns(), []
+    data = np.array(rows, dtype=float).reshape(len(rows), len(header))
+    arrays = []
+    for j in range(len(header)):
+        column = data[:, j].copy()
+        column.setflags(write=False)
+        arrays.append(column)
+    # the groups by position (the header's order), so that no name can be taken for another's
+    nb, nc = len(plan.boundary), len(plan.constraints)
+    at = {"z": 1, "s": 1 + nb, "g": 1 + nb + nc}
+
+    def group(start: int, names: Sequence[str]) -> Mapping[str, np.ndarray]:
+        return MappingProxyType({name: arrays[start + i] for i, name in enumerate(names)})
+
+    return Result(t=arrays[0], columns=MappingProxyType(dict(zip(header, arrays, strict=True))),
+                  z=group(at["z"], list(plan.boundary)), s=group(at["s"], list(plan.constraints)),
+                  g=group(at["g"], list(plan.constraints)),
+                  outputs=group(1 + nb + 2 * nc, list(plan.outputs)), summary=summary, out=kept)
