@@ -198,6 +198,7 @@ class Coordinator:
         cfg = self.config.run
         N = cfg.steps
         status, message, failed_step, culprit = "completed", "", None, None
+        stopped: KeyboardInterrupt | None = None
         k = 0
         z = plan.z0.copy()
         t_loop = time.perf_counter()
@@ -266,12 +267,15 @@ class Coordinator:
             status, failed_step = "failed", k
             message = f"failed at step {k}{_at_pass(attempt)} (t = {k * cfg.dt:.6g} s): {exc}"
         except KeyboardInterrupt as exc:  # Ctrl-C, or a signal that stops the run (its name in exc)
-            status, failed_step = "failed", k
-            message = f"{exc or 'interrupted'} at step {k} (t = {k * cfg.dt:.6g} s); results up to there are kept"
+            status, failed_step, stopped = "failed", k, exc
         finally:
             writer.close()
         loop_s = time.perf_counter() - t_loop
         done = writer.rows - 1 if writer.rows else 0
+        if stopped is not None:  # at the first step not kept (the signal may land while a row is written)
+            failed_step = done
+            message = (f"{stopped or 'interrupted'} at step {done} (t = {done * cfg.dt:.6g} s); results up to there "
+                       "are kept")
         converged = (status == "completed" and stats.late_g < cfg.tol and stats.late_s < cfg.tol)
         queries = self.exchange.queries
         round_trips = self.exchange.round_trips
