@@ -568,7 +568,9 @@ def build_parser() -> argparse.ArgumentParser:
                        "share it: give one of them --out). The plots and logs/*.log an earlier run left in DIR "
                        "are removed when the new run starts")
         p.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE",
-                       help="override a value of the system file, e.g. --set coordinator.n=10 (repeatable)")
+                       help="override a value of the system file, e.g. --set coordinator.n=10, an array whole "
+                            "(--set subsystem.A.parameters.x0=[1,1,1]); null removes the key, so its default "
+                            "applies (repeatable)")
         p.add_argument("--no-plots", action="store_true", help="write no PNG plots")
         p.add_argument("-q", "--quiet", action="store_true", help="print only the outcome")
         p.add_argument("--wait", type=float, default=30.0, metavar="S",
@@ -635,7 +637,7 @@ def build_parser() -> argparse.ArgumentParser:
                        "and their index, ordinary links) without stepping")
     p.add_argument("system", metavar="SYSTEM.toml")
     p.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE",
-                   help="override a value of the system file (repeatable)")
+                   help="override a value of the system file, as for cosim run (repeatable)")
     p.add_argument("--json", action="store_true", help="print the compiled structure as JSON")
     p.set_defaults(func=cmd_describe)
 

@@ -337,6 +337,7 @@ def apply_overrides(raw: dict[str, Any], overrides: Iterable[str]) -> list[str]:
         if not sep or not all(parts) or len(parts) < 2:
             problems.append(f"--set {item!r}: expected TABLE.KEY=VALUE, e.g. --set run.t_end=100")
             continue
+        unset = text.strip() == "null"  # the bare word null removes the key, so that its default applies
         try:
             value = _loads(f"v = {text.strip()}")["v"]
         except tomllib.TOMLDecodeError:
@@ -367,9 +368,17 @@ def apply_overrides(raw: dict[str, Any], overrides: Iterable[str]) -> list[str]:
                 problems.append(f"--set {key}: {'.'.join(parts[:i])} is a value, not a table")
                 break
         else:
+            old = node.get(parts[-1]) if isinstance(node, dict) else None
             if isinstance(node, list) or not isinstance(node, dict):
                 problems.append(f"--set {key}: {'.'.join(parts[:-1])} is not a table")
-            elif isinstance(node.get(parts[-1]), dict | list) and not isinstance(value, dict | list):
+            elif unset:
+                node.pop(parts[-1], None)
+            elif isinstance(old, list) and not isinstance(value, list):
+                example = "[" + ", ".join(repr(v) if not isinstance(v, float) else f"{v:g}" for v in old[:3]) + \
+                    (", ..." if len(old) > 3 else "") + "]"
+                problems.append(f"--set {key}: {key} is an array of {len(old)}; give the whole array, e.g. "
+                                f"--set {key}={example}")
+            elif isinstance(old, dict) and not isinstance(value, dict):
                 problems.append(f"--set {key}: {key} is a table; set one of its keys instead")
             else:
                 node[parts[-1]] = value

@@ -292,3 +292,22 @@ def test_every_command_that_reads_a_system_file(tmp_path, out, command):
     args = {"coordinate": ["--wait", "0"], "acl": ["--run", "r"]}.get(command, [])
     proc = run(path, out, *args, command=command)
     refused(proc, out, f"{path}: subsystem.A.parameters.x0[0]: nan is not a finite number")
+
+
+def test_set_of_an_array_asks_for_the_whole_array_and_null_removes_a_key():
+    from cosim_bus.runtime.local import memory_coordinator
+
+    paper = ROOT / "examples" / "paper" / "fig6a.toml"
+    with pytest.raises(ConfigError) as err:
+        load_system(paper, ["subsystem.A.parameters.x0=1"])
+    (problem,) = err.value.problems
+    assert "x0 is an array of 3; give the whole array, e.g. --set subsystem.A.parameters.x0=[1, 1, 1]" in problem
+    assert load_system(paper, ["subsystem.A.parameters.x0=[1.0, 1.0, 2.0]"]).config.subsystem("A").parameters[
+        "x0"] == [1.0, 1.0, 2.0]
+    # null takes an optional value out of the file: its default applies (eliminate = true needs no initial)
+    vector = ROOT / "examples" / "electric" / "vector.toml"
+    with pytest.raises(ConfigError, match="remove 'initial'"):
+        memory_coordinator(load_system(vector, ["junction.node.eliminate=true"])).handshake()
+    system = load_system(vector, ["junction.node.eliminate=true", "junction.node.bond.C3.initial=null"])
+    bond = next(b for j in system.config.junctions for b in j.bonds if b.subsystem == "C3")
+    assert bond.initial is None
