@@ -137,7 +137,7 @@ class Inputs(Mapping[str, float]):
 
     def __init__(self, values: Mapping[str, float], t: float = 0.0,
                  derivatives: Sequence[Mapping[str, float]] = ()) -> None:
-        self._values = dict(values)
+        self._values = values if type(values) is dict else dict(values)  # a service's own dict: not copied
         self._t = float(t)
         self._names = tuple(self._values)
         # Taylor coefficients u^(j) / j! per input, highest order last; empty when held

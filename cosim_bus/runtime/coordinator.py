@@ -46,7 +46,7 @@ from ..protocol import (
     pack,
 )
 from ..transport.base import Transport
-from .coupling import Coupling, Pass, coupling_problems, make_coupling, stability_note
+from .coupling import HELD, Coupling, Pass, coupling_problems, make_coupling, stability_note
 from .exchange import Exchange, FaultPolicy
 from .plan import Plan, SubsystemPlan, compile_plan
 from .results import ResultsWriter, RunSummary, write_summary
@@ -352,7 +352,6 @@ class _Sent:
     kept: dict[str, Any]  # replies of the previous pass, for the subsystems not stepped again
 
 
-_HELD = Pass()
 
 
 class _Loop:
@@ -382,7 +381,7 @@ class _Loop:
         self.s = np.zeros(len(plan.boundary))
         self.g = np.zeros(len(plan.boundary))
         for sp in plan.subsystems:
-            self._check_finite(self.d[sp.d_slice], sp, "its initial derivatives", 0)
+            check_finite(self.d[sp.d_slice], sp, "its initial derivatives", 0)
         # the window form's state (empty in the exact form); fixed for the run: who gets a window, and who
         # evaluates y^(q) at the fast loop's start in its step reply
         self.win = Windows(plan, settings, self.dt, self.queried,
@@ -431,9 +430,6 @@ class _Loop:
         return best, size
 
     # z-queries --------------------------------------------------------------------------------------
-    def _check_finite(self, values: FloatArray, sp: SubsystemPlan, what: str, step: int) -> None:
-        check_finite(values, sp, what, step)
-
     def _stencil(self, sp: SubsystemPlan, z: FloatArray, y: FloatArray, jacobian: bool,
                  h: FloatArray) -> list[list[float]]:
         return stencil(sp, self._inputs(sp, z, y), h, jacobian)
@@ -491,7 +487,7 @@ class _Loop:
         self.y = self._outputs()
         return [0.0, *z.tolist(), *self.s.tolist(), *self.g.tolist(), *self.y.tolist(), math.nan]
 
-    def send(self, k: int, z: FloatArray, y: FloatArray, ps: Pass = _HELD) -> _Sent:
+    def send(self, k: int, z: FloatArray, y: FloatArray, ps: Pass = HELD) -> _Sent:
         """Point A of step k: send every subsystem its step request from (z_k, y_k), and return at once.
 
         ``ps`` is the pass of the coupling form: the inputs' derivatives over the step (none: held), where the
@@ -557,7 +553,7 @@ class _Loop:
                                      subsystem=sp.name, step=k, code="bad_size")
             flat = [v for r in rows for v in r]
             if not all(map(math.isfinite, flat)):
-                self._check_finite(np.asarray(flat, dtype=float), sp, "outputs and their derivatives", k)
+                check_finite(np.asarray(flat, dtype=float), sp, "outputs and their derivatives", k)
             self.d[sp.d_slice] = flat
         # B: s and J at (x_{k+1}, z_k), then n fast iterations
         # those not answered at z_k by the step reply (no window, or one that did not fit) are queried exactly

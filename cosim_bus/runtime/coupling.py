@@ -28,7 +28,7 @@ from ..numerics.coupling import FixedPoint, evaluate, taylor
 from ..protocol import DescribeReply
 from .plan import Plan, SubsystemPlan
 
-__all__ = ["Pass", "Coupling", "Hold", "Extrapolate", "Iterate", "make_coupling", "coupling_problems",
+__all__ = ["Pass", "HELD", "Coupling", "Hold", "Extrapolate", "Iterate", "make_coupling", "coupling_problems",
            "stability_note", "extrapolation_warning"]
 
 FloatArray = NDArray[np.float64]
@@ -48,6 +48,10 @@ class Pass:
     start: FloatArray | None = None
     repeatable: bool = False
     resend: frozenset[str] | None = None
+
+
+#: The pass of a held step (no polynomial, the fast loop from z_k, not repeatable).
+HELD = Pass()
 
 
 class Coupling:
@@ -85,7 +89,7 @@ class Coupling:
         return self._first(k, z)
 
     def _first(self, k: int, z: FloatArray) -> Pass:
-        return Pass()
+        return HELD
 
     def again(self, k: int, sent: Pass, z_new: FloatArray, y_new: FloatArray, saturated: bool) -> Pass | None:
         """After a pass of step k: the next pass, or None to keep this one."""
@@ -116,9 +120,22 @@ class Coupling:
 
 
 class Hold(Coupling):
-    """z held over the step: the paper's scheme, bit for bit (first order in dt)."""
+    """z held over the step: the paper's scheme, bit for bit (first order in dt).
+
+    It keeps no history: the defect of a held step is |z_(k+1) - z_k|, and nothing else is needed on the
+    path of every step."""
 
     name = "hold"
+    _z: FloatArray
+
+    def begin(self, k: int, z: FloatArray, y: FloatArray) -> Pass:
+        self.passes += 1
+        self._z = z
+        return HELD
+
+    def accept(self, k: int, sent: Pass, z_new: FloatArray, y_new: FloatArray) -> None:
+        if len(z_new):
+            self.max_defect = max(self.max_defect, float(np.max(np.abs(z_new - self._z))))
 
 
 class Extrapolate(Coupling):
@@ -133,7 +150,7 @@ class Extrapolate(Coupling):
     def _first(self, k: int, z: FloatArray) -> Pass:
         q = min(self.order, len(self.history) - 1)
         if q == 0:
-            return Pass()
+            return HELD
         D = taylor([-float(i) for i in range(q + 1)], np.array(self.history[: q + 1]), self.dt)
         return Pass(derivatives=D)
 

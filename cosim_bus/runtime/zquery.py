@@ -198,6 +198,8 @@ class Windows:
         self.tol, self.samples, self.growth = settings.window_tol, settings.window_max_samples, settings.window_growth
         self.dt = dt
         self.orders = plan.orders
+        # where y' of each output sits among the derivatives (for outputs of order >= 2)
+        self.y1_from_d = np.concatenate([[0], np.cumsum(plan.orders)])[:-1].astype(np.intp) + 1
         self.cols = {sp.name: np.asarray(sp.fd_columns, dtype=np.intp) for sp in plan.subsystems}
         # inputs linked to outputs of order >= 1 (which do not depend on z at the new state) get axes for them
         self.ycols = {sp.name: np.flatnonzero(np.any(sp.Gy != 0, axis=0)) for sp in plan.subsystems}
@@ -243,8 +245,7 @@ class Windows:
     def predicted_outputs(self, y: FloatArray, d: FloatArray, T: FloatArray) -> FloatArray:
         """y_(k+1) as predicted when step k is sent: y_k + dt y'_k (y' from the derivatives, or y^(q) = T for
         outputs of order 1)."""
-        y_from_d = np.concatenate([[0], np.cumsum(self.orders)])[:-1].astype(np.intp)
-        rate = np.where(self.orders >= 2, d[np.minimum(y_from_d + 1, max(len(d) - 1, 0))], T) if d.size else T
+        rate = np.where(self.orders >= 2, d[np.minimum(self.y1_from_d, max(len(d) - 1, 0))], T) if d.size else T
         return y + self.dt * np.where(self.orders >= 1, rate, 0.0)
 
     def y_halfwidths(self, y_pred: FloatArray, y: FloatArray) -> FloatArray:

@@ -20,7 +20,7 @@ import pytest
 
 from cosim_bus.runtime.results import read_results
 
-from .conftest import COSIM, ROOT, free_port, wait_port
+from .conftest import Processes, free_port, wait_port
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="Linux: /proc, parent-death signal")
 
@@ -56,24 +56,13 @@ def kill_pid(pid: int) -> None:
         pass
 
 
-class Started:
+class Started(Processes):
     """The commands a test starts, and the children ``cosim run`` says it started: all killed by PID at the
     end, whatever happened."""
 
     def __init__(self, log_dir: Path) -> None:
-        self.log_dir = log_dir
-        self.procs: list[subprocess.Popen[bytes]] = []
+        super().__init__(log_dir)
         self.children: list[int] = []
-
-    def start(self, args: list[str], name: str) -> subprocess.Popen[bytes]:
-        with open(self.log_dir / f"{name}.log", "wb") as log:
-            proc = subprocess.Popen(COSIM + args, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT,
-                                    stdin=subprocess.DEVNULL)
-        self.procs.append(proc)
-        return proc
-
-    def log(self, name: str) -> str:
-        return (self.log_dir / f"{name}.log").read_text(errors="replace")
 
     def wait_for(self, name: str, pattern: str, proc: subprocess.Popen[bytes], timeout: float = 30.0) -> re.Match:
         deadline = time.monotonic() + timeout
