@@ -173,3 +173,14 @@ def test_iterate_keeps_the_outcome_of_every_paper_case(tmp_path):
         assert it.converged == held.converged, case
         passes.append(it.coupling_passes_per_step)
     assert max(passes) < 6 and sum(passes) / len(passes) < 4
+
+
+def test_the_readme_shows_what_the_coupling_example_prints(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "cosim_bus.cli", "run", "examples/paper/coupling.toml", "--transport",
+                           "memory", "--out", str(tmp_path), "--no-plots"], cwd=ROOT, capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    readme = (ROOT / "README.md").read_text()
+    for line in proc.stdout.splitlines():
+        if line.startswith(("  coupling iterate", "  converged")):
+            assert line in readme, line
