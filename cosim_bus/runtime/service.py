@@ -131,7 +131,8 @@ class SubsystemService:
         self.refused_over_budget = 0
         self.refused_windows = 0  # window fits given up because the model refused a sample point
         # checkpoints after every step, on this machine only, when the class can save and restore its state
-        self.state_dir = state_dir if state_dir is not None and factory.offers_checkpoints() else None
+        self.can_repeat = factory.offers_checkpoints()  # save_state and restore_state: a step can be repeated
+        self.state_dir = state_dir if state_dir is not None and self.can_repeat else None
         if self.state_dir is not None:
             self.state_dir.mkdir(parents=True, exist_ok=True)
         self._sub: Subsystem | None = None
@@ -217,7 +218,7 @@ class SubsystemService:
             outputs=[OutputInfo(name=p.name, order=p.order, unit=p.unit) for p in desc.outputs],
             capabilities=Capabilities(jacobian=self.factory.offers_jacobian(),
                                       checkpoints=self.state_dir is not None,
-                                      repeat=self.factory.offers_checkpoints(), input_order=desc.input_order,
+                                      repeat=self.can_repeat, input_order=desc.input_order,
                                       max_queries_per_step=self.budget.max_queries_per_step,
                                       max_window=self.budget.max_window),
             initial=self._derivatives(),
@@ -252,11 +253,12 @@ class SubsystemService:
             raise _Refused("input_order", f"the request carries {len(req.input_derivatives)} input derivatives; "
                                           f"{self.name} uses inputs of order {self._input_order} at most "
                                           "(its describe(): input_order)")
-        rows = [self._input_map(d, f"input_derivatives[{j}]") for j, d in enumerate(req.input_derivatives)]
+        rows = [self._input_map(d, f"input_derivatives[{j}]") for j, d in enumerate(req.input_derivatives)] \
+            if req.input_derivatives else ()
         points = [self._input_map(p, f"points[{i}]") for i, p in enumerate(req.points)]
         if req.window is not None:
             self._check_window(req.window)
-        if (req.repeatable or repeat) and not self.factory.offers_checkpoints():
+        if (req.repeatable or repeat) and not self.can_repeat:
             raise _Refused("no_checkpoints", f"{self.name} cannot repeat a step: its class cannot save and restore "
                                              "its state (save_state / restore_state)")
         samples = self._charge(req.step + 1, len(points), req.window)  # before stepping: refused, no step
