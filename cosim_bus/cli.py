@@ -454,11 +454,14 @@ def cmd_watch(args: argparse.Namespace) -> int:
 
 
 def cmd_fmu(args: argparse.Namespace) -> int:
-    from .fmi import inspect_fmu
+    from .fmi import inspect_fmu, needs_fmpy
 
     path = Path(args.fmu)
     if not path.is_file():
         raise ConfigError(f"{path} does not exist")
+    missing = needs_fmpy()
+    if missing:
+        raise ConfigError(missing)
     report, problems = inspect_fmu(path, args.name)
     if report:
         print(report)

@@ -791,7 +791,7 @@ def cross_check(config: SystemConfig) -> list[str]:
 
     def check_output(ref: str, where: str) -> None:
         sub, dot, port = ref.partition(".")
-        if not dot or not port or "." in port:
+        if not dot or not port:
             problems.append(f"{where}: {ref!r} is not SUBSYSTEM.OUTPUT")
         elif sub not in subs:
             problems.append(f"{where}: no subsystem named {sub!r} (have: {', '.join(sorted(subs))})")

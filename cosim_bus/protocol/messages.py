@@ -55,6 +55,8 @@ __all__ = [
 
 RunId = Annotated[str, Field(pattern=r"^[A-Za-z0-9_-]{1,64}$")]
 Name = Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_-]{0,63}$")]
+#: A port's name: also what modelling tools write (``heater.port.T``, ``outputs[1]``, ``der(x)``).
+PortName = Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_.\[\]()':-]{0,127}$")]
 Vector = list[float]
 Matrix = list[list[float]]
 #: Limits that keep one message from exhausting a service (points per query, values per vector).
@@ -75,7 +77,7 @@ class PortInfo(BaseModel):
     """An input port as the subsystem describes it."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
-    name: Name
+    name: PortName
     unit: str = ""
 
 
@@ -83,7 +85,7 @@ class OutputInfo(BaseModel):
     """An output port and its relative order q."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
-    name: Name
+    name: PortName
     order: Annotated[int, Field(ge=0, le=64)]
     unit: str = ""
 

@@ -1,5 +1,5 @@
 """Find a supplier's class from a target string: ``path/to/file.py:Class``, ``package.module:Class``, or
-``path/to/part.fmu`` (an FMI 2.0 Model Exchange FMU, served by :class:`cosim_bus.fmi.FMU`)."""
+``path/to/part.fmu`` (an FMI 2.0 or 3.0 FMU, served by :func:`cosim_bus.fmi.fmu_class`)."""
 
 from __future__ import annotations
 
@@ -79,13 +79,16 @@ def _fmu_class(target: str, base_dir: Path | None, field: str) -> type[Subsystem
 
     What its files alone show cannot work (see ``cosim fmu``) is refused here, before any process starts.
     """
-    from ..fmi import check_fmu, fmu_class
+    from ..fmi import check_fmu, fmu_class, needs_fmpy
 
     path = _existing_file(target, base_dir, field, target)
-    md, _, problems = check_fmu(path)
+    missing = needs_fmpy()
+    if missing:
+        raise ConfigError(f"{field}: {path.name}: {missing}")
+    md, names, problems = check_fmu(path)
     if md is None or problems:
         raise ConfigError([f"{field}: {path.name}: {p}" for p in problems])
-    return fmu_class(path, md)
+    return fmu_class(path, md, names)
 
 
 def parameter_names(cls: type[Subsystem]) -> list[str]:

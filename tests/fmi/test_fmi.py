@@ -50,10 +50,16 @@ def test_model_description_gives_the_states_and_the_chain_of_the_output():
     assert md.directional_derivatives
     assert [x.name for x in md.states] == ["x1", "x2", "x3"]
     y = next(v for v in md.variables if v.causality == "output")
-    chain, top = md.chain(y)
+    chain = md.chain(y)
     # y is the state x1 (same value reference), der(x1) the state x2, and der(x2) depends on u: q = 2
-    assert [x.name for x in chain] == ["x1", "x2"] and top.name == "der(x2)"
-    assert md.dependencies[top.index] == (1, 2, 5, 7)
+    assert [(lv.how, lv.variable.name) for lv in chain.levels] == [("state", "x1"), ("state", "x2"),
+                                                                   ("variable", "der(x2)")]
+    assert (chain.order, chain.inputs) == (2, ("u",))
+    assert md.dependencies[chain.top.variable.index] == (1, 2, 5, 7)
+    # without u among the dependencies of der(x2), y depends on no input: a source, or a recorded output
+    free = read_model_description(XML.replace('dependencies="1 2 5 7"', 'dependencies="1 2 5"'))
+    chain = free.chain(next(v for v in free.variables if v.causality == "output"), 2)
+    assert chain.order is None and [lv.variable.name for lv in chain.levels] == ["x1", "x2", "der(x2)"]
 
 
 def test_the_fmu_meets_the_subsystem_contract(fmu_path):
@@ -90,7 +96,7 @@ def test_directional_derivatives_give_the_jacobian_of_an_fmu_named_as_source(fmu
 def test_two_instances_do_not_share_state(fmu_path):
     a, b = FMU(fmu=str(fmu_path)), FMU(fmu=str(fmu_path))
     # each loads its own copy of the library, so that an FMU's globals are not shared either
-    assert a._lib.dll._handle != b._lib.dll._handle
+    assert a._inst.fmu.dll._handle != b._inst.fmu.dll._handle
     a.step(0.0, 0.1, {"u": 1.0})
     assert b.derivatives() == {"y": [1.0, 1.0]}
     assert a.derivatives() != b.derivatives()
@@ -140,17 +146,13 @@ def _fmu_with(tmp_path: Path, xml: str, binary: bytes | None = b"not a library",
 
 
 @pytest.mark.parametrize("change, message", [
-    (('fmiVersion="2.0"', 'fmiVersion="3.0"'), "the FMU is FMI 3.0; cosim_bus.fmi loads FMI 2.0 FMUs"),
+    (('fmiVersion="2.0"', 'fmiVersion="4.0"'), "the FMU is FMI 4.0, which cosim_bus.fmi cannot load"),
     (('<ModelExchange modelIdentifier="paper_a"', '<CoSimulation modelIdentifier="paper_a"'),
-     "is not a Model Exchange FMU (no <ModelExchange> element)"),
+     "is a Co-Simulation FMU (no <ModelExchange> element)"),
     (('numberOfEventIndicators="0"', 'numberOfEventIndicators="2"'),
      'has 2 event indicators: set parameters.events = "located" (each event found inside the step'),
-    (('dependencies="1 2 5 7"', 'dependencies="1 2 5"'),
-     "output 'y': y^(2) = der(x2) depends on no input (modelDescription.xml, ModelStructure)"),
     (('<fmiModelDescription', '<fmiModelDescription x="'), "modelDescription.xml is not valid XML"),
-    # y a variable of its own (not an alias of the state x1) that depends on x1 only
-    (('name="y" valueReference="0"', 'name="y" valueReference="9"'),
-     "output 'y' is not a continuous state and depends on no input"),
+    (('causality="input"', 'causality="inputs"'), "modelDescription.xml does not validate against the FMI schema"),
 ])
 def test_an_fmu_that_cannot_work_is_refused_with_the_reason(tmp_path, change, message):
     if "linux" not in sys.platform:
@@ -162,20 +164,21 @@ def test_an_fmu_that_cannot_work_is_refused_with_the_reason(tmp_path, change, me
 
 def test_bad_files_and_parameters_are_refused_with_the_reason(tmp_path, fmu_path):
     cases = [
-        ({}, "fmu: give the path of an FMI 2.0 Model Exchange FMU"),
+        ({}, "fmu: give the path of a Model Exchange FMU"),
         ({"fmu": str(tmp_path / "none.fmu")}, "none.fmu does not exist (relative paths start at"),
         ({"fmu": str(fmu_path), "start": {"nope": 1.0}}, "start: the FMU has no variable 'nope'"),
         ({"fmu": str(fmu_path), "start": {"x1": "1"}}, "start: 'x1' is a Real variable; give a number, not '1'"),
         ({"fmu": str(fmu_path), "integrator": "gear"}, "unknown integrator 'gear'"),
     ]
     (tmp_path / "text.fmu").write_text("hello")
-    cases.append(({"fmu": str(tmp_path / "text.fmu")}, "text.fmu is not an FMU (not a zip archive)"))
+    cases.append(({"fmu": str(tmp_path / "text.fmu")}, "text.fmu: it is not an FMU (not a zip archive)"))
     with zipfile.ZipFile(tmp_path / "empty.fmu", "w") as z:
         z.writestr("README", "nothing")
-    cases.append(({"fmu": str(tmp_path / "empty.fmu")}, "empty.fmu holds no modelDescription.xml"))
+    cases.append(({"fmu": str(tmp_path / "empty.fmu")}, "empty.fmu: it holds no modelDescription.xml"))
     cases.append(({"fmu": _fmu_with(tmp_path, XML, binary=None, name="nobin.fmu")},
-                  "nobin.fmu has no binary for this platform"))
-    cases.append(({"fmu": _fmu_with(tmp_path, XML, name="junk.fmu")}, "cannot load the FMU's library paper_a"))
+                  "nobin.fmu: it has no binary for this platform (binaries/linux64/paper_a.so); it has: "
+                  "no binaries"))
+    cases.append(({"fmu": _fmu_with(tmp_path, XML, name="junk.fmu")}, "cannot load the FMU's library of junk.fmu"))
     for params, message in cases:
         with pytest.raises(ValueError) as exc:
             FMU(**params)
@@ -196,7 +199,7 @@ def test_a_wrong_fmu_stops_the_run_before_step_0(tmp_path, transport):
                  "--set", "subsystem.A.source=cosim_bus.fmi:FMU",
                  "--set", f"subsystem.A.parameters.fmu={json.dumps(str(tmp_path / 'text.fmu'))}")
     assert proc.returncode == 2, proc.stdout + proc.stderr
-    assert f"subsystem.A.parameters: FMU: fmu: {tmp_path / 'text.fmu'} is not an FMU (not a zip archive)" in \
+    assert f"subsystem.A.parameters: FMU: fmu: {tmp_path / 'text.fmu'}: it is not an FMU (not a zip archive)" in \
         proc.stderr
     assert not (tmp_path / "out" / "results.csv").exists()
 
@@ -256,7 +259,8 @@ def test_cosim_fmu_tells_what_an_fmu_offers_and_gives_its_table(fmu_path, tmp_pa
     proc = cosim("fmu", str(fmu_path), "--name", "A")
     assert proc.returncode == 0, proc.stderr
     lines = proc.stdout.splitlines()
-    assert lines[0] == "paper_a.fmu: PaperA, FMI 2.0 Model Exchange (paper_a); binaries: linux64"
+    assert lines[0] == ("paper_a.fmu: PaperA, FMI 2.0 Model Exchange (paper_a); binaries: linux64; made by "
+                        "cosim-bus examples/fmu")
     # its only variables of causality parameter would be listed here; what start = { ... } can set is its states
     assert lines[2:4] == ['  parameters: none (no variable of causality "parameter" in modelDescription.xml)',
                           "  start values of the states (set with start = { ... }): x1 = 1, x2 = 1, x3 = 1"]
@@ -279,12 +283,12 @@ def test_cosim_fmu_tells_what_an_fmu_offers_and_gives_its_table(fmu_path, tmp_pa
 
 
 def test_cosim_fmu_says_why_an_fmu_would_be_refused(tmp_path):
-    bad = _fmu_with(tmp_path, XML.replace('dependencies="1 2 5 7"', 'dependencies="1 2 5"'))
-    proc = cosim("fmu", bad)
-    assert proc.returncode == 1
-    assert "    y  relative order 2: y = x1, y' = x2, y'' = der(x2) (depends on no input)" in proc.stdout
-    assert ("cosim-bus would refuse bad.fmu: output 'y': y^(2) = der(x2) depends on no input "
-            "(modelDescription.xml, ModelStructure); the coordinator could not steer it") in proc.stderr
+    free = _fmu_with(tmp_path, XML.replace('dependencies="1 2 5 7"', 'dependencies="1 2 5"'))
+    proc = cosim("fmu", free)  # y depends on no input: a source, accepted (a constraint on it is another matter)
+    assert proc.returncode == 0, proc.stderr
+    assert ("    y  depends on no input (a source, or recorded or fed to an ordinary link): order 0 unless "
+            "orders = { y = q }; y = x1, y' = x2, y'' = der(x2)") in proc.stdout
+    assert "orders = { y = 0 }" in proc.stdout
     (tmp_path / "text.fmu").write_text("hello")
     proc = cosim("fmu", str(tmp_path / "text.fmu"))
     assert proc.returncode == 1 and "cosim-bus would refuse text.fmu: it is not an FMU (not a zip archive)" in \

@@ -1,0 +1,221 @@
+"""FMUs with the features of tool exports, alone and coupled (examples/fmu, built here): an output of order 2
+whose derivatives are variables of their own (oscillator), an input-free source (sine_source), discrete,
+Integer and Boolean ports (ports). Alone they are checked against their exact solutions and FMPy's own
+simulation; coupled, through the real CLI, in memory and over Zenoh."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+fmpy = pytest.importorskip("fmpy")
+
+from cosim_bus import Inputs  # noqa: E402
+from cosim_bus.fmi import FMU  # noqa: E402
+from cosim_bus.runtime.results import read_results  # noqa: E402
+
+from ..conftest import load_script  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[2]
+build = load_script(ROOT / "examples" / "fmu" / "build.py", "fmu_tool_exports_build")
+
+
+@pytest.fixture(scope="module")
+def fmus(tmp_path_factory) -> dict[str, Path]:
+    if build.compiler() is None:
+        pytest.skip("no C compiler to build the example FMUs")
+    out = tmp_path_factory.mktemp("fmus")
+    return {name: build.build(ROOT / "examples" / "fmu" / name, out) for name in ("oscillator", "sine_source", "ports")}
+
+
+def cosim(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "cosim_bus.cli", *args], cwd=cwd, capture_output=True, text=True,
+                          timeout=180, stdin=subprocess.DEVNULL)
+
+
+def test_order_two_through_a_derivative_of_its_own(fmus):
+    """x'' = (F - k x - c v) / m, had as the derivative of der(x) along the flow: exactly with the FMU's
+    directional derivatives, to about 1e-9 by central differences along the flow."""
+    sub = FMU(fmu=str(fmus["oscillator"]), integrator="rk4", substeps=4, start={"x": 0.3, "v": -0.2})
+    assert [(o.name, o.order) for o in sub.describe().outputs] == [("x", 2)]
+    for k in range(7):
+        sub.step(0.1 * k, 0.1, Inputs({"F": 0.5}))
+    x, v = sub.derivatives()["x"]
+    for f in (-1.0, 2.0):
+        assert sub.top({"F": f})["x"] == pytest.approx((f - 4.0 * x - 0.4 * v) / 1.0, rel=1e-14, abs=1e-14)
+    assert sub.derivatives()["x"] == [x, v]  # the states are restored after the evaluations along the flow
+    sub._dd = False  # as an FMU without directional derivatives
+    assert sub.top({"F": 2.0})["x"] == pytest.approx((2.0 - 4.0 * x - 0.4 * v), abs=1e-8)
+    # alone, against FMPy's simulation of the same FMU (CVode, tight tolerance), F = 0
+    free = FMU(fmu=str(fmus["oscillator"]), integrator="rk4", substeps=20)
+    got = []
+    for k in range(30):
+        free.step(0.1 * k, 0.1, Inputs({"F": 0.0}))
+        got.append(free.derivatives()["x"][0])
+    ref = fmpy.simulate_fmu(str(fmus["oscillator"]), stop_time=3.0, output_interval=0.1, relative_tolerance=1e-10,
+                            output=["x"])
+    np.testing.assert_allclose(got, ref["x"][1:31], atol=1e-8)
+
+
+def test_an_input_free_fmu_is_a_source_with_the_derivatives_asked_for(fmus):
+    plain = FMU(fmu=str(fmus["sine_source"]), integrator="rk4", substeps=10)
+    assert [(o.name, o.order) for o in plain.describe().outputs] == [("y", 0)] and plain.describe().inputs == ()
+    sub = FMU(fmu=str(fmus["sine_source"]), integrator="rk4", substeps=10, orders={"y": 2})
+    assert [(o.name, o.order) for o in sub.describe().outputs] == [("y", 2)]
+    for k in range(5):
+        sub.step(0.1 * k, 0.1, Inputs({}))
+    t = 0.5  # y = A sin(w t) with A = 1.5, w = 2
+    y, dy = sub.derivatives()["y"]
+    assert (y, dy) == (pytest.approx(1.5 * math.sin(2 * t), abs=1e-8), pytest.approx(3.0 * math.cos(2 * t), abs=1e-8))
+    assert sub.top({})["y"] == pytest.approx(-6.0 * math.sin(2 * t), abs=1e-7)
+    with pytest.raises(ValueError, match="orders: the FMU has no output 'z'"):
+        FMU(fmu=str(fmus["sine_source"]), orders={"z": 1})
+    with pytest.raises(ValueError, match="orders: output 'x' depends on F with relative order 2"):
+        FMU(fmu=str(fmus["oscillator"]), orders={"x": 1})
+
+
+def test_discrete_integer_and_boolean_ports_take_part(fmus):
+    """gain (discrete), gear (Integer) and enable (Boolean) are set in event mode at the step's start when they
+    change (the FMU refuses them at any other time); count and positive are outputs of order 0."""
+    sub = FMU(fmu=str(fmus["ports"]), integrator="rk4", events="located")
+    assert [(i.name) for i in sub.describe().inputs] == ["u", "gain", "gear", "enable"]
+    assert [(o.name, o.order) for o in sub.describe().outputs] == [("y", 1), ("count", 0), ("positive", 0)]
+    x = sub.derivatives()["y"][0]
+    u = {"u": 1.0, "gain": 2.0, "gear": 2.0, "enable": 1.0}
+    sub.step(0.0, 0.1, Inputs(u))
+    x1 = sub.derivatives()["y"][0]
+    # x' = gain gear u - x, from x: the RK4 step of a linear equation
+    h, a = 0.1, 4.0
+    assert x1 == pytest.approx(a + (x - a) * (1 - h + h**2 / 2 - h**3 / 6 + h**4 / 24), abs=1e-12)
+    top = sub.top({**u, "gain": 0.0, "gear": 0.0})  # held over the step: a trial value of a discrete input is not
+    assert top["y"] == pytest.approx(4.0 - x1, abs=1e-12)  # the FMU's until the next step sets it
+    sub.step(0.1, 0.1, Inputs({**u, "enable": 0.0}))
+    assert sub.top(u)["y"] == pytest.approx(-sub.derivatives()["y"][0], abs=1e-12)  # enable off: x' = -x
+    assert sub.top(u)["positive"] == float(sub.derivatives()["y"][0] > 0)
+
+
+SYSTEM = """
+title = "an oscillator exported as a tool does, made to follow a sine source exported likewise"
+[run]
+dt = 0.05
+t_end = 6.0
+[coordinator]
+lambda = 0.3
+n = 1
+eps0 = 10.0
+[[subsystem]]
+name = "mass"
+source = "oscillator.fmu"
+parameters = { integrator = "rk4", substeps = 4, start = { x = 0.0, v = 3.0 } }
+inputs = { F = "force" }
+orders = { x = 2 }
+[[subsystem]]
+name = "reference"
+source = "sine_source.fmu"
+parameters = { integrator = "rk4", substeps = 10, orders = { y = 2 } }
+orders = { y = 2 }
+[[subsystem]]
+name = "logic"
+source = "ports.fmu"
+parameters = { integrator = "rk4", events = "located" }
+inputs.u = "mass.x"
+inputs.gain = { from = "reference.y", gain = 0.0, offset = 2.0 }
+inputs.gear = "reference.y"
+inputs.enable = { from = "mass.x", gain = 0.0, offset = 1.0 }
+[[boundary]]
+name = "force"
+initial = 0.0
+unit = "N"
+[[constraint]]
+name = "track"
+outputs = { "mass.x" = 1.0, "reference.y" = -1.0 }
+"""
+
+
+@pytest.mark.parametrize("transport, coupling, bound", [("memory", "hold", 1e-2), ("zenoh", "iterate", 2e-4)])
+def test_coupled_the_oscillator_follows_the_source_and_the_ports_are_recorded(fmus, tmp_path, transport, coupling,
+                                                                              bound):
+    """Held, x lags the source by the within-step drift (3.8e-3 here); iterated with inputs as polynomials over
+    the step (the FMUs repeat steps from checkpoints kept in memory), it follows to 7e-5."""
+    for path in fmus.values():
+        (tmp_path / path.name).write_bytes(path.read_bytes())
+    (tmp_path / "track.toml").write_text(SYSTEM)
+    proc = cosim("run", str(tmp_path / "track.toml"), "--out", str(tmp_path / "out"), "--no-plots",
+                 "--transport", transport, "--set", f"coordinator.coupling={coupling}")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "subsystem mass: oscillator.fmu; outputs x (q=2)" in proc.stdout
+    names, rows = read_results(tmp_path / "out" / "results.csv")
+    data = np.array(rows)
+    col = {n: data[:, i] for i, n in enumerate(names)}
+    late = col["t"] > 3.0
+    assert np.max(np.abs(col["g.track"][late])) < bound  # x follows y = 1.5 sin(2 t)
+    np.testing.assert_allclose(col["reference.y"], 1.5 * np.sin(2 * col["t"]), atol=1e-7)
+    # the force that does it: m x'' + c x' + k x with x = y
+    t = col["t"][late]
+    expected = -6.0 * np.sin(2 * t) + 0.4 * 3.0 * np.cos(2 * t) + 4.0 * 1.5 * np.sin(2 * t)
+    assert np.max(np.abs(col["z.force"][late] - expected)) < (0.1 if coupling == "hold" else 0.05)
+    assert set(np.unique(col["logic.positive"])) == {0.0, 1.0}
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["status"] == "completed" and summary["converged"]
+
+
+def test_a_call_the_fmu_refuses_is_reported_with_the_fmus_own_log_line(fmus, tmp_path):
+    for path in fmus.values():
+        (tmp_path / path.name).write_bytes(path.read_bytes())
+    (tmp_path / "track.toml").write_text(SYSTEM)
+    proc = cosim("run", str(tmp_path / "track.toml"), "--out", str(tmp_path / "out"), "--no-plots",
+                 "--transport", "memory", "--set", 'subsystem.mass.parameters.start={ "der(x)" = 2.0 }')
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert ("oscillator.fmu: the start value 2.0 of 'der(x)' was refused: fmi2SetReal returned fmi2Error; the FMU "
+            "logged: fmi2SetReal: value reference 1 is no Real variable that can be set") in proc.stderr
+
+
+def test_port_names_as_tools_write_them_cross_the_bus_and_reach_the_results(tmp_path):
+    """``flange.f`` and ``flange.s[1]``: in the system file (quoted keys), on the Zenoh wire, in results.csv."""
+    (tmp_path / "parts.py").write_text('''
+from cosim_bus import Description, Input, Output, Subsystem
+
+
+class Mass(Subsystem):
+    def __init__(self, x0: float = 1.0) -> None:
+        self.x, self.v = x0, 0.0
+
+    def describe(self):
+        return Description(inputs=[Input("flange.f")], outputs=[Output("flange.s[1]", 2)])
+
+    def step(self, t, dt, u):
+        self.x, self.v = self.x + dt * self.v, self.v + dt * u["flange.f"]
+
+    def derivatives(self):
+        return {"flange.s[1]": [self.x, self.v]}
+
+    def top(self, u):
+        return {"flange.s[1]": u["flange.f"]}
+''')
+    (tmp_path / "dots.toml").write_text('''
+[run]
+dt = 0.1
+t_end = 1.0
+[[subsystem]]
+name = "A"
+source = "parts.py:Mass"
+inputs = { "flange.f" = "z" }
+orders = { "flange.s[1]" = 2 }
+[[boundary]]
+name = "z"
+[[constraint]]
+name = "g"
+outputs = { "A.flange.s[1]" = 1.0 }
+''')
+    proc = cosim("run", str(tmp_path / "dots.toml"), "--out", str(tmp_path / "out"), "--no-plots")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "subsystem A: parts.py:Mass; outputs flange.s[1] (q=2)" in proc.stdout
+    names, rows = read_results(tmp_path / "out" / "results.csv")
+    assert "A.flange.s[1]" in names and len(rows) == 11
+    assert rows[1][names.index("A.flange.s[1]")] == 1.0  # x0 + dt v with v = 0
