@@ -69,9 +69,9 @@ def fmu_class(path: Path, md: ModelDescription, names: list[str] | None = None) 
         class BoundFMU(FMU):
             def __init__(self, integrator: str = "euler", substeps: int = 1,
                          start: Mapping[str, float | int | bool] | None = None, events: str = "refuse",
-                         orders: Mapping[str, int] | None = None) -> None:
+                         orders: Mapping[str, int] | None = None, rtol: float = 1e-6) -> None:
                 super().__init__(fmu=str(path), integrator=integrator, substeps=substeps, start=start,
-                                 events=events, orders=orders)
+                                 events=events, orders=orders, rtol=rtol)
 
         if md.directional_derivatives and all(
                 md.chain(o).top.how != "flow" for o in md.outputs if o.kind == "Real"):

@@ -62,6 +62,11 @@ def check_fmu(path: Path) -> tuple[ModelDescription | None, list[str], list[str]
                         f"it has: {', '.join(have) or 'no binaries'}")
     if not md.outputs:
         problems.append("it has no output that can take part (Real, Integer, Boolean or Enumeration)")
+    if md.model_exchange is not None and binary_name(md, "ModelExchange") in names:
+        try:
+            problems += md.problems("ModelExchange")
+        except ValueError as exc:  # a derivative without its state
+            problems.append(str(exc))
     return md, names, problems
 
 

@@ -6,8 +6,9 @@ What the standard gives the coordinator, and so what such an FMU can do here:
   Every output can take part so in ordinary links and be recorded;
 * an output of relative order q >= 1 (from the model structure) exposes y .. y^(q) when the FMU gives its
   output derivatives up to order q (``maxOutputDerivativeOrder``), else, when it can get and set its state,
-  by short probing steps from the saved state with the trial inputs held (a polynomial through the probed
-  values, its error estimated from two probe lengths). Without either, the output has order 0, and
+  by short probing steps from the saved state with the trial inputs held (y^(q) of the polynomial through
+  q + 4 probed values, each probe 5 % of the macro step by default: x'' of the example oscillator to 1e-8,
+  smooth in the inputs to about 1e-11, as window series need). Without either, the output has order 0, and
   ``cosim fmu`` says which capability is missing;
 * inputs are set before each ``fmiXDoStep`` and held over the step; with ``canInterpolateInputs`` (FMI 2.0)
   their first derivative is set too (input order 1);
@@ -72,11 +73,13 @@ class CoSimulationFMU(Subsystem):
     start
         Start values to set before initialization, by variable name.
     probe
-        Length of the probing steps, as a fraction of the macro step (orders had by probing).
+        Length of each probing step, as a fraction of the macro step (orders had by probing): long enough
+        that the FMU's rounding does not show in y^(q) (it would in the coordinator's differences and
+        window series), short enough for the polynomial through the probed values to hold.
     """
 
     def __init__(self, fmu: str = "", start: Mapping[str, float | int | bool] | None = None,
-                 probe: float = 1e-3) -> None:
+                 probe: float = 0.05) -> None:
         if not fmu:
             raise ValueError('fmu: give the path of a Co-Simulation FMU (parameters = { fmu = "part.fmu" })')
         path = self._path = Path(fmu)
@@ -154,7 +157,7 @@ class CoSimulationFMU(Subsystem):
         the saved state (a polynomial of degree upto + 1 through the probed values), the state restored."""
         scale = self._dt if self._dt > 0 else 1.0
         h = self._probe * scale
-        degree = upto + 1
+        degree = upto + 3  # a polynomial through upto + 4 probed values: the error of y^(upto) goes as h^4
         state = self._inst.get_state()
         try:
             samples = [self._values()]
@@ -166,12 +169,12 @@ class CoSimulationFMU(Subsystem):
             self._inst.set_state(state)
         finally:
             self._inst.free_state(state)
-        taus = np.arange(degree + 1) * h
+        steps = np.arange(degree + 1, dtype=float)  # in units of h: a well-conditioned interpolation
         out = {}
         for name in names:
             ys = np.array([s[name] for s in samples])
-            coefficients = np.polynomial.polynomial.polyfit(taus, ys, degree)
-            out[name] = [float(coefficients[k] * math.factorial(k)) for k in range(upto + 1)]
+            coefficients = np.polynomial.polynomial.polyfit(steps, ys, degree)
+            out[name] = [float(coefficients[k] * math.factorial(k) / h**k) for k in range(upto + 1)]
         return out
 
     # -- the subsystem contract ------------------------------------------------------------------------
@@ -249,7 +252,7 @@ def bound_class(path: Path) -> type[Subsystem]:
     assert md is not None and md.co_simulation is not None
 
     class BoundCoSimulationFMU(CoSimulationFMU):
-        def __init__(self, start: Mapping[str, float | int | bool] | None = None, probe: float = 1e-3) -> None:
+        def __init__(self, start: Mapping[str, float | int | bool] | None = None, probe: float = 0.05) -> None:
             super().__init__(fmu=str(path), start=start, probe=probe)
 
     if md.co_simulation.get_set_state and md.co_simulation.serialize:

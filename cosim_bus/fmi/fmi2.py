@@ -136,6 +136,7 @@ class Model2(_Common2):
         self.get_states = partial(f.fmi2GetContinuousStates, c)
         self.get_derivatives = partial(f.fmi2GetDerivatives, c)
         self.get_indicators = partial(f.fmi2GetEventIndicators, c)
+        self.get_nominals = partial(f.fmi2GetNominalsOfContinuousStates, c)
         self._completed = partial(f.fmi2CompletedIntegratorStep, c, 1)
 
     def enter_event_mode(self) -> None:

@@ -128,6 +128,7 @@ class Model3(_Common3):
         self.get_states = partial(f.fmi3GetContinuousStates, c)
         self.get_derivatives = partial(f.fmi3GetContinuousStateDerivatives, c)
         self.get_indicators = partial(f.fmi3GetEventIndicators, c)
+        self.get_nominals = partial(f.fmi3GetNominalsOfContinuousStates, c)
         self._completed = partial(f.fmi3CompletedIntegratorStep, c, True)
 
     def enter_continuous(self) -> None:

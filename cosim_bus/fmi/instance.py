@@ -74,8 +74,8 @@ class Instance:
 
     The hot-path calls are plain attributes bound to the FMU's functions: ``set_reals(vrs, n, values)``,
     ``get_reals(vrs, n, values)``, ``set_time(t)``, ``set_states(x, n)``, ``get_states(x, n)``,
-    ``get_derivatives(dx, n)``, ``get_indicators(z, n)`` and ``directional(unknowns, n_u, knowns, n_k, seed,
-    out)``.
+    ``get_derivatives(dx, n)``, ``get_indicators(z, n)``, ``get_nominals(x, n)`` and
+    ``directional(unknowns, n_u, knowns, n_k, seed, out)``.
     """
 
     version: int = 0
@@ -86,6 +86,7 @@ class Instance:
     get_states: Callable[[RealArray, int], Any]
     get_derivatives: Callable[[RealArray, int], Any]
     get_indicators: Callable[[RealArray, int], Any]
+    get_nominals: Callable[[RealArray, int], Any]
     directional: Callable[[RefArray, int, RefArray, int, RealArray, RealArray], Any]
 
     def __init__(self, path: Path, md: ModelDescription, directory: Path, log: LogBook) -> None:

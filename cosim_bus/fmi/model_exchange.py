@@ -105,7 +105,9 @@ class FMU(Subsystem):
         Path of the ``.fmu`` file (relative to the service's working directory; under ``cosim run``, the
         system file's directory).
     integrator
-        ``euler``, ``heun`` or ``rk4`` (fixed steps, ``substeps`` per macro step).
+        ``euler``, ``heun`` or ``rk4`` (fixed steps, ``substeps`` per macro step), or ``cvode``: FMPy's CVode
+        (BDF, variable step and order, Newton with a dense Jacobian), for the stiff models tools export;
+        restarted at every macro step from the states it starts from.
     substeps
         Integrator steps per macro step (fixed-step integrators).
     start
@@ -118,17 +120,25 @@ class FMU(Subsystem):
     orders
         ``{output: q}`` for outputs that depend on no input (sources): how many time derivatives of theirs
         to expose (default 0: the value only).
+    rtol
+        CVode's relative tolerance; its absolute tolerance is rtol times each state's nominal value.
     """
 
     def __init__(self, fmu: str = "", integrator: str = "euler", substeps: int = 1,
                  start: Mapping[str, float | int | bool] | None = None, events: str = "refuse",
-                 orders: Mapping[str, int] | None = None) -> None:
+                 orders: Mapping[str, int] | None = None, rtol: float = 1e-6) -> None:
         if not fmu:
             raise ValueError('fmu: give the path of a Model Exchange FMU (parameters = { fmu = "part.fmu" })')
         path = self._path = Path(fmu)
         if not path.is_file():
             raise ValueError(f"fmu: {path} does not exist (relative paths start at {Path.cwd()})")
-        self._integrate = integrators.get_integrator(integrator)
+        self._cvode = integrator == "cvode"
+        if not self._cvode:
+            self._integrate = integrators.get_integrator(integrator)
+        if isinstance(rtol, bool) or not isinstance(rtol, int | float) or not 1e-14 <= rtol <= 0.1:
+            raise ValueError(f"rtol must be a number from 1e-14 to 0.1, got {rtol!r}")
+        self._rtol = float(rtol)
+        self._solver: Any = None
         if not (isinstance(substeps, int) and not isinstance(substeps, bool) and substeps >= 1):
             raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
         self._substeps = substeps
@@ -367,8 +377,35 @@ class FMU(Subsystem):
         """The states at t0 + h from x0 at t0 (the integrator's steps as for a whole macro step, in proportion)."""
         if self._n == 0:
             return x0
+        if self._cvode:
+            return self._cvode_advance(t0, x0, h)
         n = max(1, math.ceil(self._substeps * h / dt - 1e-9))
         return integrators.substeps(self._integrate, self._rhs, t0, x0, h, n)
+
+    def _cvode_time(self, t: float) -> None:
+        if self._poly is not None:
+            self._set_inputs(self._poly.at(t))
+        self._inst.set_time(t)
+
+    def _cvode_advance(self, t0: float, x0: np.ndarray, h: float) -> np.ndarray:
+        """The states at t0 + h from x0 at t0, by CVode (restarted at t0: the states may have been restored)."""
+        from fmpy.sundials import CVodeSolver
+
+        self._set_trial(t0, x0)
+        if self._solver is None:
+            inst = self._inst
+            self._solver = CVodeSolver(nx=self._n, nz=0, get_x=inst.get_states, set_x=inst.set_states,
+                                       get_dx=inst.get_derivatives, get_z=lambda z, nz: None,
+                                       get_nominals=inst.get_nominals, set_time=self._cvode_time, input=None,
+                                       startTime=t0, relativeTolerance=self._rtol, maxNumSteps=100000)
+        self._solver.reset(t0)
+        try:
+            self._solver.step(t0, t0 + h)
+        except RuntimeError as exc:
+            raise RuntimeError(f"{self._path.name}: CVode failed from t = {t0:g} over {h:g} s: {exc}") from None
+        out = reals(self._n)
+        self._inst.get_states(out, self._n)
+        return np.array(out[:], dtype=float)
 
     def _commit(self, t: float, x: np.ndarray) -> bool:
         """Make (t, x) the FMU's state and end the integrator step; whether the FMU asks for an event."""

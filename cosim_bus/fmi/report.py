@@ -72,8 +72,8 @@ def inspect_fmu(path: Path, name: str | None = None) -> tuple[str, list[str]]:
     if md.model_exchange is not None:
         try:
             states = [f"{x.name} = {x.start:g}" if x.start is not None else x.name for x in md.states]
-        except ValueError as exc:
-            problems.append(str(exc))
+        except ValueError:  # a derivative without its state: among the problems already
+            states = []
     if states:
         lines.append(f"  start values of the states (set with start = {{ ... }}): {', '.join(states)}")
     lines.append("  outputs:")
@@ -115,8 +115,6 @@ def inspect_fmu(path: Path, name: str | None = None) -> tuple[str, list[str]]:
               f'  name = "{subsystem_name(name or md.model_name or path.stem)}"', f'  source = "{path.name}"',
               f"  {params}", f"  inputs = {{ {inputs} }}" if inputs else "  # (no inputs)",
               "  orders = { " + ", ".join(f"{_toml_key(k)} = {v}" for k, v in orders.items()) + " }"]
-    if me:
-        problems += md.problems("ModelExchange")
     return "\n".join(lines), problems
 
 

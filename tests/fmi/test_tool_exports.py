@@ -31,7 +31,8 @@ def fmus(tmp_path_factory) -> dict[str, Path]:
     if build.compiler() is None:
         pytest.skip("no C compiler to build the example FMUs")
     out = tmp_path_factory.mktemp("fmus")
-    return {name: build.build(ROOT / "examples" / "fmu" / name, out) for name in ("oscillator", "sine_source", "ports")}
+    names = ("oscillator", "sine_source", "ports", "oscillator_cs", "oscillator3_cs", "paper_a3")
+    return {name: build.build(ROOT / "examples" / "fmu" / name, out) for name in names}
 
 
 def cosim(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess[str]:
@@ -219,3 +220,80 @@ outputs = { "A.flange.s[1]" = 1.0 }
     names, rows = read_results(tmp_path / "out" / "results.csv")
     assert "A.flange.s[1]" in names and len(rows) == 11
     assert rows[1][names.index("A.flange.s[1]")] == 1.0  # x0 + dt v with v = 0
+
+
+def stiff_exact(t: float, force: float = 100.0, k: float = 1e4, c: float = 1e3) -> float:
+    """x of x'' + c x' + k x = F from x = 1, v = 0 (m = 1): eigenvalues near -10 and -990."""
+    lam = np.roots([1.0, c, k])
+    rest = force / k
+    a = np.linalg.solve(np.array([[1.0, 1.0], lam]), [1.0 - rest, 0.0])
+    return float(rest + a[0] * np.exp(lam[0] * t) + a[1] * np.exp(lam[1] * t))
+
+
+def test_cvode_integrates_a_stiff_export_where_fixed_steps_blow_up(fmus):
+    stiff = {"k": 1e4, "c": 1e3}
+    cv = FMU(fmu=str(fmus["oscillator"]), integrator="cvode", rtol=1e-10, start=stiff)
+    rk = FMU(fmu=str(fmus["oscillator"]), integrator="rk4", start=stiff)
+    for k in range(20):
+        cv.step(0.1 * k, 0.1, Inputs({"F": 100.0}))
+        rk.step(0.1 * k, 0.1, Inputs({"F": 100.0}))
+        assert cv.derivatives()["x"][0] == pytest.approx(stiff_exact(0.1 * (k + 1)), abs=1e-8)
+    assert not abs(rk.derivatives()["x"][0]) < 1.0  # RK4 with dt = 0.1 against an eigenvalue of -990
+    saved = cv.save_state()  # a repeat from a checkpoint restarts CVode from the restored states
+    cv.step(2.0, 0.1, Inputs({"F": 100.0}))
+    after = cv.derivatives()
+    cv.restore_state(saved)
+    cv.step(2.0, 0.1, Inputs({"F": 100.0}))
+    assert cv.derivatives() == after
+    with pytest.raises(ValueError, match=r"rtol must be a number from 1e-14 to 0\.1"):
+        FMU(fmu=str(fmus["oscillator"]), integrator="cvode", rtol=0.5)
+
+
+@pytest.mark.parametrize("name", ["oscillator_cs", "oscillator3_cs"])
+def test_a_co_simulation_fmu_gives_order_two_by_probing_its_saved_state(fmus, name):
+    """The Co-Simulation oscillators (FMI 2.0 and 3.0) step themselves; x'' at trial forces comes from short
+    probing steps from the FMU's saved state, the state restored after them."""
+    from cosim_bus.fmi import CoSimulationFMU, fmu_class
+    from cosim_bus.fmi.archive import check_fmu
+
+    md, names, _ = check_fmu(fmus[name])
+    bound = fmu_class(fmus[name], md, names)  # as source = "oscillator_cs.fmu" names it
+    assert issubclass(bound, CoSimulationFMU) and bound.offers_checkpoints()
+    sub = bound()
+    assert [(o.name, o.order) for o in sub.describe().outputs] == [("x", 2), ("v", 1), ("spring_force", 1)]
+    me = FMU(fmu=str(fmus["oscillator"]), integrator="rk4", substeps=100)
+    for k in range(5):
+        sub.step(0.1 * k, 0.1, Inputs({"F": 0.5}))
+        me.step(0.1 * k, 0.1, Inputs({"F": 0.5}))
+    x, v = sub.derivatives()["x"]
+    assert (x, v) == (pytest.approx(me.derivatives()["x"][0], abs=1e-9), pytest.approx(me.derivatives()["x"][1],
+                                                                                          abs=1e-6))
+    for force in (-1.0, 2.0):
+        assert sub.top({"F": force})["x"] == pytest.approx(force - 4.0 * x - 0.4 * v, abs=1e-6)
+    assert sub.derivatives()["x"][0] == x  # probing left the state as it was
+    saved = sub.save_state()
+    sub.step(0.5, 0.1, Inputs({"F": 3.0}))
+    after = sub.derivatives()
+    sub.restore_state(saved)
+    sub.step(0.5, 0.1, Inputs({"F": 3.0}))
+    assert sub.derivatives() == after
+    with pytest.raises(ValueError, match="is a Co-Simulation FMU"):
+        FMU(fmu=str(fmus[name]))
+
+
+def test_a_co_simulation_fmu_in_a_coupled_run(fmus, tmp_path):
+    """The tracking system of above with the mass as the FMI 2.0 Co-Simulation oscillator, over Zenoh."""
+    for path in fmus.values():
+        (tmp_path / path.name).write_bytes(path.read_bytes())
+    system = SYSTEM.replace('source = "oscillator.fmu"\nparameters = { integrator = "rk4", substeps = 4, start = { '
+                            'x = 0.0, v = 3.0 } }', 'source = "oscillator_cs.fmu"\nparameters = { start = { x = 0.0, '
+                            'v = 3.0 } }')
+    assert "oscillator_cs.fmu" in system
+    (tmp_path / "track.toml").write_text(system)
+    proc = cosim("run", str(tmp_path / "track.toml"), "--out", str(tmp_path / "out"), "--no-plots")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "subsystem mass: oscillator_cs.fmu; outputs x (q=2), v (q=1), spring_force (q=1)" in proc.stdout
+    names, rows = read_results(tmp_path / "out" / "results.csv")
+    data = np.array(rows)
+    late = data[:, names.index("t")] > 3.0
+    assert np.max(np.abs(data[late, names.index("g.track")])) < 1e-2
