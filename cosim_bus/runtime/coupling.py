@@ -111,9 +111,10 @@ class Coupling:
         return evaluate(z_k, sent.derivatives[:, : self.nz], self.dt)
 
     def defect_growth(self, window: int) -> str:
-        """How the connection defect grew over the last ``window`` steps (for a diverging run's message)."""
+        """How the connection defect grew over the last ``window`` steps (for a diverging run's message); ""
+        when it did not grow (z then ran away at a rate the polynomial foresaw: the defect is not the cause)."""
         d = self.defects[-window - 1:]
-        if len(d) < 2:
+        if len(d) < 2 or not d[-1] > d[0]:
             return ""
         return f"the connection defect |z_(k+1) - z given at t_(k+1)| went from {d[0]:.3g} to {d[-1]:.3g} over " \
                f"the last {len(d) - 1} steps"

@@ -11,6 +11,7 @@
  *   CO_SIMULATION   the FMU is a Co-Simulation FMU (and not a Model Exchange one): fmi2DoStep integrates the
  *                   states with RK4 in steps of at most RK4_STEP (default 1e-3 s); a Real input is held over
  *                   the step, or ramped by the first derivative given with fmi2SetRealInputDerivatives
+ *   OUTPUT_DERIVATIVES  (with CO_SIMULATION) fmi2GetRealOutputDerivatives asks the model's output_derivative
  *   FMU_STATE       fmi2GetFMUstate, fmi2SetFMUstate, fmi2FreeFMUstate and their serialization work (otherwise
  *                   they return fmi2Error): an FMU state is a copy of the variables, time and mode
  *   SET_RULE        the model defines refuse_set (below): which variables may be set in which mode
@@ -448,12 +449,29 @@ fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference
     return fmi2OK;
 }
 
+#ifdef OUTPUT_DERIVATIVES
+/* the model's d^order vr / dt^order at the communication point, with the inputs as set; 0 if it has none */
+static int output_derivative(Model *m, fmi2ValueReference vr, int order, double *value);
+
+fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                                        const fmi2Integer order[], fmi2Real value[]) {
+    Model *m = (Model *)c;
+    compute(m);  /* with the inputs set since the last step */
+    for (size_t i = 0; i < n; i++) {
+        if (vr[i] >= NVR || !output_derivative(m, vr[i], order[i], &value[i]))
+            return fail(m, "fmi2GetRealOutputDerivatives: no derivative of order %d of value reference %u",
+                        order[i], vr[i]);
+    }
+    return fmi2OK;
+}
+#else
 fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                                         const fmi2Integer order[], fmi2Real value[]) {
     (void)vr; (void)order; (void)value;
     if (n == 0) return fmi2OK;
     return fail((Model *)c, "fmi2GetRealOutputDerivatives: not offered (maxOutputDerivativeOrder is 0)");
 }
+#endif
 
 /* the state derivatives at time t0 + s of the step from t0, the ramped inputs at their values there */
 static void derivatives_at(Model *m, double t0, double s, const double u0[], const double x[], double dx[]) {

@@ -297,3 +297,67 @@ def test_a_co_simulation_fmu_in_a_coupled_run(fmus, tmp_path):
     data = np.array(rows)
     late = data[:, names.index("t")] > 3.0
     assert np.max(np.abs(data[late, names.index("g.track")])) < 1e-2
+
+
+def test_a_call_refused_mid_run_keeps_the_steps_and_names_the_fmus_log_line(fmus, tmp_path):
+    """The oscillator made to refuse its force after t = 0.5 s (its own C source, changed here): the run fails
+    at that step with the FMU's log line in the message and summary.json, and keeps the steps before it."""
+    source = tmp_path / "src" / "oscillator"
+    source.mkdir(parents=True)
+    (source / "modelDescription.xml").write_bytes((ROOT / "examples/fmu/oscillator/modelDescription.xml").read_bytes())
+    c = (ROOT / "examples/fmu/oscillator/oscillator.c").read_text()
+    hook = "    if (vr == F || before_initialization_ends(m)) return NULL;"
+    assert hook in c
+    (source / "oscillator.c").write_text(c.replace(hook, '    if (vr == F && m->time > 0.5) return "F: the '
+                                                         'actuator is locked after t = 0.5 s";\n' + hook))
+    build.build(source, tmp_path)  # tmp_path/oscillator.fmu
+    for name in ("sine_source", "ports"):
+        (tmp_path / fmus[name].name).write_bytes(fmus[name].read_bytes())
+    (tmp_path / "track.toml").write_text(SYSTEM)
+    proc = cosim("run", str(tmp_path / "track.toml"), "--out", str(tmp_path / "out"), "--no-plots")
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["status"] == "failed"
+    assert "oscillator.fmu: fmi2SetReal returned fmi2Error; the FMU logged: " in summary["message"]
+    assert "F: the actuator is locked after t = 0.5 s" in summary["message"]
+    names, rows = read_results(tmp_path / "out" / "results.csv")
+    assert 9 <= len(rows) <= 12 and rows[-1][names.index("t")] <= 0.55  # the steps before it are kept
+
+
+def test_a_co_simulation_fmu_with_output_derivatives_gives_them_instead_of_probing(tmp_path):
+    """oscillator_cs changed here to give x', x'' and v' (maxOutputDerivativeOrder 2): y^(q) comes from
+    fmi2GetRealOutputDerivatives at the trial inputs, exactly."""
+    from cosim_bus.fmi import CoSimulationFMU
+
+    if build.compiler() is None:
+        pytest.skip("no C compiler to build the example FMUs")
+    source = tmp_path / "src" / "oscillator_cs"
+    source.mkdir(parents=True)
+    xml = (ROOT / "examples/fmu/oscillator_cs/modelDescription.xml").read_text()
+    assert 'maxOutputDerivativeOrder="0"' in xml
+    (source / "modelDescription.xml").write_text(xml.replace('maxOutputDerivativeOrder="0"',
+                                                             'maxOutputDerivativeOrder="2"'))
+    c = (ROOT / "examples/fmu/oscillator_cs/oscillator_cs.c").read_text()
+    c = c.replace('#include "fmi2_model.h"', '#define OUTPUT_DERIVATIVES 1\n#include "fmi2_model.h"')
+    c += '''
+static int output_derivative(Model *m, fmi2ValueReference vr, int order, double *value) {
+    if (vr == X && order == 1) *value = m->v[V];
+    else if ((vr == X && order == 2) || (vr == V && order == 1)) *value = m->v[DER_V];
+    else if (vr == SPRING_FORCE && order == 1) *value = m->v[K] * m->v[V] + m->v[C] * m->v[DER_V];
+    else return 0;
+    return 1;
+}
+'''
+    (source / "oscillator_cs.c").write_text(c)
+    sub = CoSimulationFMU(fmu=str(build.build(source, tmp_path)), probe=0.1)
+    assert [(o.name, o.order) for o in sub.describe().outputs] == [("x", 2), ("v", 1), ("spring_force", 1)]
+    assert {how for _, how in sub._orders.values()} == {"output derivatives"}
+    for k in range(5):
+        sub.step(0.1 * k, 0.1, Inputs({"F": 0.5}))
+    x, v = sub.derivatives()["x"]
+    assert sub.derivatives()["v"] == [v]
+    for force in (-1.0, 2.0):
+        top = sub.top({"F": force})
+        assert top["x"] == pytest.approx(force - 4.0 * x - 0.4 * v, rel=1e-15, abs=1e-15)
+        assert top["v"] == top["x"]
+        assert top["spring_force"] == pytest.approx(4.0 * v + 0.4 * top["x"], rel=1e-15)

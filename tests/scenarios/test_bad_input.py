@@ -86,7 +86,7 @@ FILE_ERRORS = {
                                           "constraint.g.outputs", "no subsystem named 'X' (have: A, B)"),
     "unknown subsystem feeding an input": (_set("subsystem.1.inputs", {"u1": "X.y1"}),
                                            "subsystem.B.inputs.u1", "no subsystem named 'X'"),
-    "not SUBSYSTEM.OUTPUT": (_set("constraint.0.outputs", {"A.y1.z": 1.0}),
+    "not SUBSYSTEM.OUTPUT": (_set("constraint.0.outputs", {"Ay1": 1.0}),
                              "constraint.g.outputs", "is not SUBSYSTEM.OUTPUT"),
     "unknown boundary variable feeding an input": (_set("subsystem.0.inputs", {"u1": "w"}),
                                                    "subsystem.A.inputs.u1", "no boundary variable named 'w'"),
