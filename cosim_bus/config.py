@@ -222,6 +222,8 @@ class SystemConfig(_Table):
     """A whole system file."""
 
     title: str = ""
+    ssp: str = Field("", description="an SSP archive (relative to this file) whose FMU components and connections "
+                                     "become subsystems and input links (cosim_bus.ssp)")
     run: RunSettings
     coordinator: CoordinatorSettings = CoordinatorSettings()
     subsystems: list[SubsystemSpec] = Field(alias="subsystem", min_length=1)
@@ -270,6 +272,13 @@ def load_system(path: str | Path, overrides: Sequence[str] = ()) -> SystemFile:
         raise ConfigError(f"not valid TOML: {exc}", source=str(path)) from None
     except ConfigError as exc:
         raise ConfigError(exc.problems, source=str(path)) from None
+    if raw.get("ssp"):
+        from .ssp import expand_ssp
+
+        try:
+            raw = expand_ssp(raw, path.resolve().parent)
+        except ConfigError as exc:
+            raise ConfigError(exc.problems, source=str(path)) from None
     return SystemFile(parse_system(raw, overrides, source=str(path)), path.resolve())
 
 
