@@ -64,6 +64,10 @@ def check_fmu(path: Path) -> tuple[ModelDescription | None, list[str], list[str]
         problems.append("it has no output that can take part (Real, Integer, Boolean or Enumeration)")
     if md.model_exchange is not None and binary_name(md, "ModelExchange") in names:
         try:
+            arrays = [x.name for x in md.states if x.array]
+            if arrays:
+                problems.append(f"its continuous states {', '.join(arrays)} are arrays, which cosim_bus.fmi does "
+                                "not integrate (an FMI 3.0 array state)")
             problems += md.problems("ModelExchange")
         except ValueError as exc:  # a derivative without its state
             problems.append(str(exc))

@@ -114,7 +114,8 @@ def inspect_fmu(path: Path, name: str | None = None) -> tuple[str, list[str]]:
     lines += ["as a subsystem of a system file:", "  [[subsystem]]",
               f'  name = "{subsystem_name(name or md.model_name or path.stem)}"', f'  source = "{path.name}"',
               f"  {params}", f"  inputs = {{ {inputs} }}" if inputs else "  # (no inputs)",
-              "  orders = { " + ", ".join(f"{_toml_key(k)} = {v}" for k, v in orders.items()) + " }"]
+              "  orders = { " + ", ".join(f"{_toml_key(k)} = {v}" for k, v in orders.items()) + " }" if orders
+              else "  # (no outputs)"]
     return "\n".join(lines), problems
 
 

@@ -125,7 +125,7 @@ FILE_ERRORS = {
     "missing source": (lambda raw: raw["subsystem"][0].pop("source"), "subsystem.A.source", "required"),
     "missing run": (lambda raw: raw.pop("run"), "run", "required, but missing"),
     # unknown keys, each with what is allowed there
-    "unknown top-level key": (_set("solver", "rk4"), "solver", "unknown key; allowed here: title, run,"),
+    "unknown top-level key": (_set("solver", "rk4"), "solver", "unknown key; allowed here: title, ssp, run,"),
     "unknown run key": (_set("run.t_stop", 1.0), "run.t_stop", "unknown key; allowed here: dt, t_end, tol"),
     "unknown coordinator key": (_set("coordinator.epsilon", 1.0), "coordinator.epsilon",
                                 "unknown key; allowed here: lambda, n, eps0,"),
