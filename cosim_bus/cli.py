@@ -305,8 +305,9 @@ def _stopped_outside_the_loop(exc: Any, ready: list[Any], system: Any, out: Path
             written = {}
         if isinstance(written, dict) and written.get("run_id") == co.run_id:  # the run had ended (as it says)
             kinds = {f.name: f.type for f in fields(RunSummary)}
-            return RunSummary(**{k: math.nan if v is None and kinds[k] == "float" else v
-                                 for k, v in written.items() if k in kinds})
+            values: dict[str, Any] = {k: math.nan if v is None and kinds[k] == "float" else v
+                                      for k, v in written.items() if k in kinds}
+            return RunSummary(**values)
     cfg = system.config
     steps = 0
     if co is not None and _mtime(csv) not in (None, before):  # written since the handshake: this run's

@@ -40,13 +40,14 @@ from __future__ import annotations
 import codecs
 import datetime
 import math
+import os
 import re
 import secrets
 import tomllib
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, TypeGuard, cast
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
@@ -256,7 +257,7 @@ _TABLES: dict[str, type[BaseModel]] = {
 }
 
 
-def load_system(path: str | Path, overrides: Sequence[str] = ()) -> SystemFile:
+def load_system(path: str | os.PathLike[str], overrides: Sequence[str] = ()) -> SystemFile:
     """Read, override and validate a system file.
 
     Raises
@@ -616,7 +617,7 @@ def _unsendable_in(value: Any, keep: int = 3) -> tuple[list[tuple[tuple[Any, ...
         if (why := _unsendable(value)) is not None:
             note((), why)
         return bad, n_bad
-    stack = [(enter(value, ()), ())]
+    stack: list[tuple[Iterator[tuple[Any, Any]], tuple[Any, ...]]] = [(enter(value, ()), ())]
     while stack:
         items, trail = stack[-1]
         for k, v in items:
@@ -648,13 +649,14 @@ def check_values(raw: dict[str, Any]) -> list[str]:
         return problems
 
     def walk(node: dict[str, Any] | list[Any], words: list[str], subsystem: bool) -> None:
-        items = node.items() if isinstance(node, dict) else enumerate(node)
+        # the keys are str in a table, int in an array: Any, for mypy cannot tie them to node's type
+        items: Iterable[tuple[Any, Any]] = node.items() if isinstance(node, dict) else enumerate(node)
         for key, value in list(items):
             word = _entry_word(value, key) if isinstance(key, int) else _key(key)
             here = [*words, word]
             if subsystem and key == "parameters" and isinstance(value, dict):
                 if not _parameters_ok(".".join(here), value):
-                    node[key] = _CUT  # type: ignore[index]
+                    node[key] = _CUT
                 continue
             tables = isinstance(value, dict) or (isinstance(value, list) and value and
                                                  all(isinstance(e, dict) for e in value))
@@ -665,7 +667,7 @@ def check_values(raw: dict[str, Any]) -> list[str]:
             if depth > MAX_DEPTH:
                 problems.append(f"{'.'.join(here)}: nested {depth:,} levels deep; at most {MAX_DEPTH} are "
                                 "accepted")
-                node[key] = _CUT  # type: ignore[index]
+                node[key] = _CUT
 
     def _parameters_ok(where: str, params: dict[str, Any]) -> bool:
         """Check one subsystem's parameters; False when they are to be taken out as a whole."""
@@ -709,10 +711,10 @@ def check_values(raw: dict[str, Any]) -> list[str]:
 
 
 #: Models an entry can be validated as; pydantic names the member of a union in an error's location.
-_MODELS: dict[str, type[BaseModel]] = {m.__name__: m for m in (*_TABLES.values(), InputLink)}
+_MODELS: dict[str, type[BaseModel]] = {m.__name__: m for m in (*_TABLES.values(), cast(type[BaseModel], InputLink))}
 
 
-def _union_member(part: Any, node: Any) -> bool:
+def _union_member(part: Any, node: Any) -> TypeGuard[str]:
     """Whether ``part`` of an error location is a union member pydantic inserted ("str", "InputLink")."""
     if not isinstance(part, str) or (isinstance(node, dict) and part in node):
         return False

@@ -21,7 +21,7 @@ import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -90,7 +90,7 @@ def column_units(header: Sequence[str], summary: Mapping[str, Any]) -> dict[str,
         terms = [*(c.get("outputs") or {}), *(f"z.{z}" for z in c.get("boundary") or {})]
         found = {units.get(term) for term in terms}
         if terms and len(found) == 1 and None not in found:
-            units[f"g.{c['name']}"] = found.pop()
+            units[f"g.{c['name']}"] = cast(str, found.pop())  # None is not in found
     present = set(header)
     return {k: v for k, v in units.items() if k in present}
 

@@ -127,7 +127,7 @@ def expand_ssp(raw: dict[str, Any], base_dir: Path) -> dict[str, Any]:
             continue
         target = into[0]
         origin_end = b if target == a else a
-        end = tables.get(target[0])  # type: ignore[arg-type]
+        end = tables.get(target[0])
         if end is None:
             continue  # a component refused above
         if origin_end[0] is None:

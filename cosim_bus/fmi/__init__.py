@@ -66,6 +66,9 @@ def fmu_class(path: Path, md: ModelDescription, names: list[str] | None = None) 
     if md.model_exchange is not None and binary_name(md, "ModelExchange") in names:
         from collections.abc import Mapping
 
+        directional = md.directional_derivatives and all(
+            md.chain(o).top.how != "flow" for o in md.outputs if o.kind == "Real")
+
         class BoundFMU(FMU):
             def __init__(self, integrator: str = "euler", substeps: int = 1,
                          start: Mapping[str, float | int | bool] | None = None, events: str = "refuse",
@@ -73,9 +76,9 @@ def fmu_class(path: Path, md: ModelDescription, names: list[str] | None = None) 
                 super().__init__(fmu=str(path), integrator=integrator, substeps=substeps, start=start,
                                  events=events, orders=orders, rtol=rtol)
 
-        if md.directional_derivatives and all(
-                md.chain(o).top.how != "flow" for o in md.outputs if o.kind == "Real"):
-            BoundFMU.top_jacobian = FMU._directional_jacobian  # type: ignore[method-assign]
+            if directional:
+                top_jacobian = FMU._directional_jacobian
+
         cls: type[Subsystem] = BoundFMU
     else:
         from .cosimulation import bound_class

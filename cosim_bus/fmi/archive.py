@@ -52,8 +52,9 @@ def check_fmu(path: Path) -> tuple[ModelDescription | None, list[str], list[str]
     except ValueError as exc:
         return None, names, [str(exc)]
     problems = []
-    kinds: list[Kind] = [k for k, i in (("ModelExchange", md.model_exchange), ("CoSimulation", md.co_simulation))
-                         if i is not None]
+    interfaces: tuple[tuple[Kind, object], ...] = (("ModelExchange", md.model_exchange),
+                                                   ("CoSimulation", md.co_simulation))
+    kinds: list[Kind] = [k for k, i in interfaces if i is not None]
     if not kinds:
         problems.append("it has neither a <ModelExchange> nor a <CoSimulation> element")
     elif not any(binary_name(md, k) in names for k in kinds):

@@ -251,12 +251,15 @@ def bound_class(path: Path) -> type[Subsystem]:
     md = check_fmu(path)[0]
     assert md is not None and md.co_simulation is not None
 
+    checkpoints = md.co_simulation.get_set_state and md.co_simulation.serialize
+
     class BoundCoSimulationFMU(CoSimulationFMU):
         def __init__(self, start: Mapping[str, float | int | bool] | None = None, probe: float = 0.05) -> None:
             super().__init__(fmu=str(path), start=start, probe=probe)
 
-    if md.co_simulation.get_set_state and md.co_simulation.serialize:
-        BoundCoSimulationFMU.save_state = CoSimulationFMU._save  # type: ignore[method-assign]
-        BoundCoSimulationFMU.restore_state = CoSimulationFMU._restore  # type: ignore[method-assign]
+        if checkpoints:
+            save_state = CoSimulationFMU._save
+            restore_state = CoSimulationFMU._restore
+
     return BoundCoSimulationFMU
 

@@ -15,10 +15,11 @@ from .model import ModelDescription, Variable
 
 __all__ = ["Model3", "Slave3"]
 
-_CTYPES = {"Float64": ctypes.c_double, "Float32": ctypes.c_float, "Int8": ctypes.c_int8, "UInt8": ctypes.c_uint8,
-           "Int16": ctypes.c_int16, "UInt16": ctypes.c_uint16, "Int32": ctypes.c_int32, "UInt32": ctypes.c_uint32,
-           "Int64": ctypes.c_int64, "UInt64": ctypes.c_uint64, "Boolean": ctypes.c_bool,
-           "Enumeration": ctypes.c_int64}
+_CTYPES: dict[str, type[ctypes._SimpleCData[Any]]] = {
+    "Float64": ctypes.c_double, "Float32": ctypes.c_float, "Int8": ctypes.c_int8, "UInt8": ctypes.c_uint8,
+    "Int16": ctypes.c_int16, "UInt16": ctypes.c_uint16, "Int32": ctypes.c_int32, "UInt32": ctypes.c_uint32,
+    "Int64": ctypes.c_int64, "UInt64": ctypes.c_uint64, "Boolean": ctypes.c_bool,
+    "Enumeration": ctypes.c_int64}
 
 
 class _Common3(Instance):
@@ -60,14 +61,15 @@ class _Common3(Instance):
         self.directional = lambda unknowns, nu, knowns, nk, seed, out: dd(c, unknowns, nu, knowns, nk, seed, nk,
                                                                            out, nu)
 
-    def _typed(self, var: Variable, verb: str) -> tuple[Callable[..., Any], type]:
+    def _typed(self, var: Variable, verb: str) -> tuple[Callable[..., Any], type[ctypes._SimpleCData[Any]]]:
         name = "Int64" if var.fmi_type == "Enumeration" else var.fmi_type
         return getattr(self.fmu, f"fmi3{verb}{name}"), _CTYPES[var.fmi_type]
 
     def set_values(self, variables: Sequence[Variable], values: Sequence[float | int | bool]) -> None:
         for var, value in zip(variables, values):
             fn, ctype = self._typed(var, "Set")
-            cast = float if var.kind == "Real" else bool if var.kind == "Boolean" else int
+            cast: Callable[[float | int | bool], float | int | bool] = (
+                float if var.kind == "Real" else bool if var.kind == "Boolean" else int)
             fn(self.c, refs([var.vr]), 1, (ctype * 1)(cast(value)), 1)
 
     def get_values(self, variables: Sequence[Variable]) -> list[float]:

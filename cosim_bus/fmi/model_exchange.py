@@ -316,7 +316,7 @@ class FMU(Subsystem):
         scale = float(np.max(np.abs(f))) if n else 0.0
         if scale == 0.0:
             return 0.0
-        h = _EPS ** (1.0 / (m + 2)) * (1.0 + float(np.max(np.abs(x)))) / scale
+        h: float = _EPS ** (1.0 / (m + 2)) * (1.0 + float(np.max(np.abs(x)))) / scale
         return (self._along(vr, m - 1, x + h * f) - self._along(vr, m - 1, x - h * f)) / (2.0 * h)
 
     def _flow(self, vr: Any, m: int) -> float:
@@ -424,7 +424,8 @@ class FMU(Subsystem):
         self._set_trial(t, x)
         z = reals(self._n_ev)
         self._inst.get_indicators(z, self._n_ev)
-        return z[:]
+        values: list[float] = z[:]  # a ctypes array of c_double sliced: a list of float
+        return values
 
     def _first_event(self, t0: float, x0: np.ndarray, span: float, dt: float, x1: np.ndarray) -> float | None:
         """How long after t0 the first event before t0 + span comes (a time event, or an indicator's sign

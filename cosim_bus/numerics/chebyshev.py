@@ -53,7 +53,7 @@ def _dct_matrix(d: int) -> FloatArray:
 
 def _dct_fft(c: FloatArray, axis: int) -> FloatArray:
     """The DCT-I of :func:`_dct_matrix` along ``axis`` by a real FFT of the even extension (O(d log d))."""
-    d = c.shape[axis] - 1
+    d: int = c.shape[axis] - 1
     if d == 0:
         return c.copy()
     inner = np.flip(np.take(c, np.arange(1, d), axis=axis), axis=axis)
@@ -252,7 +252,7 @@ def next_start_degree(coeffs: FloatArray, tol: float) -> int:
     Starting at the degree that sufficed last time fits a smooth function in one round of samples
     instead of log2(d / 4) + 1 rounds; halving lets the degree come down again when y^(q) gets simpler.
     """
-    d = coeffs.shape[1] - 1
+    d: int = coeffs.shape[1] - 1
     if d <= START_DEGREE:
         return START_DEGREE
     grid = np.indices(coeffs.shape[1:]).max(axis=0) if coeffs.ndim > 2 else np.arange(d + 1)

@@ -51,7 +51,7 @@ def taylor(taus: Sequence[float], values: FloatArray, dt: float) -> FloatArray:
         return np.zeros((0, w.shape[1]))
     V = np.vander(tau, k, increasing=True)  # V[i, j] = tau_i^j
     a = np.linalg.solve(V, w)  # coefficients in tau
-    scale = np.array([math.factorial(j) / dt**j for j in range(1, k)])
+    scale: FloatArray = np.array([math.factorial(j) / dt**j for j in range(1, k)])
     return a[1:] * scale[:, None]
 
 
@@ -128,7 +128,7 @@ class FixedPoint:
         dR = (R[1:] - R[:-1]).T  # (n, m)
         dG = (G[1:] - G[:-1]).T
         gamma, *_ = np.linalg.lstsq(dR / self.scale[:, None], R[-1] / self.scale, rcond=1e-12)
-        guess = gv - dG @ gamma
+        guess: FloatArray = gv - dG @ gamma
         step, plain_step = guess - v, gv - v
         if not np.all(np.isfinite(guess)):
             return plain

@@ -65,7 +65,7 @@ def dae_index(explicit_z: bool, orders: Sequence[int]) -> int:
     return 1 + min(orders)
 
 
-def derivative_offsets(orders: Sequence[int]) -> NDArray[np.intp]:
+def derivative_offsets(orders: Sequence[int] | NDArray[np.intp]) -> NDArray[np.intp]:
     """Start of each output's block in the derivative vector ``d`` (length ``len(orders) + 1``)."""
     return np.concatenate([[0], np.cumsum(np.asarray(orders, dtype=np.intp))]).astype(np.intp)
 
@@ -145,7 +145,7 @@ def build_constraint_maps(
     Sd, St, Gd, Gt = np.zeros((p, nd)), np.zeros((p, m)), np.zeros((p, nd)), np.zeros((p, m))
     for i in range(p):
         used = np.flatnonzero(B[i])
-        r = dae_index(bool(np.any(C[i] != 0)), [int(q[j]) for j in used if driven[j]])
+        r = dae_index(bool(np.any(C[i] != 0)), [int(q[j]) for j in used if driven[int(j)]])
         index[i] = r
         w = sliding_weights(r, lam)
         for j in used:

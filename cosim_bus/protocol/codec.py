@@ -30,7 +30,8 @@ _KINDS: tuple[str, ...] = tuple(m.model_fields["kind"].default for m in get_args
 
 def encode(message: BaseModel) -> bytes:
     """Encode a message to msgpack bytes."""
-    return msgpack.packb(message.model_dump(mode="python"), use_bin_type=True)
+    data: bytes = msgpack.packb(message.model_dump(mode="python"), use_bin_type=True)
+    return data
 
 
 @cache
@@ -58,7 +59,8 @@ def pack(model: type[BaseModel], **fields: Any) -> bytes:
             raise TypeError(f"{model.__name__}: missing field {name!r}")
     if fields:
         raise TypeError(f"{model.__name__}: unknown fields {', '.join(fields)}")
-    return msgpack.packb(out, use_bin_type=True)
+    data: bytes = msgpack.packb(out, use_bin_type=True)
+    return data
 
 
 def decode(data: bytes | bytearray | memoryview) -> Any:

@@ -14,7 +14,7 @@ import uuid
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -217,6 +217,7 @@ class Coordinator:
             stats.add(0.0, loop.s, loop.g)
             sent = loop.send(0, z, loop.y, coupling.begin(0, z, loop.y)) if N else None
             for step in range(N):
+                assert sent is not None  # sent above when N > 0
                 y_k = loop.y
                 while True:  # the passes of the step: one, unless the coupling form repeats it
                     attempt = sent.ps.attempt
@@ -453,7 +454,7 @@ class _Loop:
         w = self.win.halfwidths(z) if windowed else None
         requests = {sp.name: pack(TopRequest, run_id=self.co.run_id, state=self.state,
                                   points=self._stencil(sp, z, y, jacobian, h), jacobian=jacobian and sp.analytic,
-                                  window=self.win.spec(sp, self._inputs(sp, z, y), w)
+                                  window=self.win.spec(sp, self._inputs(sp, z, y), cast(FloatArray, w))
                                   if sp.name in windowed and len(sp.fd_columns) else None)
                     for sp in targets}
         replies = self.exchange("top", requests, self.state)

@@ -110,12 +110,12 @@ def compile_plan(config: SystemConfig, descriptions: Mapping[str, DescribeReply]
                 problems.append(f"subsystem.{s.name}.inputs.{port}: {s.name} has no input {port!r} "
                                 f"(inputs: {', '.join(ins) or 'none'})")
         described = {o.name: o.order for o in desc.outputs}
-        for out, q in s.orders.items():
+        for out, expected in s.orders.items():
             if out not in described:
                 problems.append(f"subsystem.{s.name}.orders.{out}: {s.name} has no output {out!r} "
                                 f"(outputs: {', '.join(described) or 'none'})")
-            elif described[out] != q:
-                problems.append(f"subsystem.{s.name}.orders.{out}: the system file expects relative order {q}, "
+            elif described[out] != expected:
+                problems.append(f"subsystem.{s.name}.orders.{out}: the system file expects relative order {expected}, "
                                 f"but {s.name} describes {described[out]} (a changed model?); update the file "
                                 "or ask its supplier")
         for a, port in enumerate(ins):
@@ -164,11 +164,11 @@ def compile_plan(config: SystemConfig, descriptions: Mapping[str, DescribeReply]
                 f"constraint.{c.name}: depends on no boundary variable; add a 'boundary' term or an output of "
                 "a subsystem whose inputs are fed by a boundary variable")
             continue
-        for j in used:
-            if orders[j] < r - 1:
+        for j_out in used:
+            if orders[j_out] < r - 1:
                 problems.append(
-                    f"constraint.{c.name}: has index {r} and needs {outputs[j]} up to derivative {r - 1}, but "
-                    f"that output's relative order is {orders[j]} (it exposes y..y^({orders[j]})); give it a "
+                    f"constraint.{c.name}: has index {r} and needs {outputs[j_out]} up to derivative {r - 1}, but "
+                    f"that output's relative order is {orders[j_out]} (it exposes y..y^({orders[j_out]})); give it a "
                     "subsystem that exposes more derivatives, or add an explicit boundary term (index 1)")
     if problems:
         raise ConfigError(problems)

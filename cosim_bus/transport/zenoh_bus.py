@@ -19,7 +19,7 @@ import threading
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import zenoh
 
@@ -473,6 +473,12 @@ def send_stop(session: zenoh.Session, run_id: str) -> None:
     session.put(keys.ctl_stop(run_id), b"stop", congestion_control=zenoh.CongestionControl.BLOCK)
 
 
+class _Declared(Protocol):
+    """A publisher or liveliness token (what :meth:`RunMonitor.close` undeclares)."""
+
+    def undeclare(self) -> None: ...
+
+
 class RunMonitor:
     """Publishes the coordinator's status and rows for ``cosim watch`` (best effort, batched)."""
 
@@ -516,7 +522,8 @@ class RunMonitor:
 
     def close(self) -> None:
         self.flush()
-        for e in (self._token, self._rows, self._status):
+        entities: tuple[_Declared, ...] = (self._token, self._rows, self._status)
+        for e in entities:
             try:
                 e.undeclare()
             except zenoh.ZError:
