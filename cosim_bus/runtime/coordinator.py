@@ -50,7 +50,7 @@ from .coupling import HELD, Coupling, Pass, coupling_problems, make_coupling, st
 from .exchange import Exchange, FaultPolicy
 from .plan import Plan, SubsystemPlan, compile_plan
 from .results import ResultsWriter, RunSummary, write_summary
-from .zquery import Windows, absorb, check_finite, stencil
+from .zquery import Windows, absorb, box_problems, check_finite, stencil
 
 __all__ = ["Coordinator", "FaultPolicy", "Monitor", "new_run_id"]
 
@@ -175,6 +175,7 @@ class Coordinator:
             raise ConfigError(problems)
         self.plan = compile_plan(self.config, self.descriptions)
         problems = coupling_problems(self.config.coordinator, self.plan, self.descriptions)
+        problems += box_problems(self.plan, self.config.coordinator, self.descriptions)
         if problems:
             raise ConfigError(problems)
         # subsystems that one process serves: their step and top requests in one query, if the bus can

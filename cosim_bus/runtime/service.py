@@ -65,11 +65,17 @@ class QueryBudget:
     """How much of y^(q) a supplier answers (``cosim serve --max-queries-per-step N --max-window W``).
 
     A z-query is one trial input at which y^(q) is evaluated for a reply: each row of ``points`` (in a step
-    or a top request) counts one, a window the samples its fit takes. ``max_queries_per_step`` caps them
-    per state (the state after step k, whichever requests ask); a window gets at most what is left, so it
-    may come back not converged, and the coordinator then narrows it or asks exactly. ``max_window`` caps
-    a window's half-width along each input (sum over its axes of |axis_i|). An over-budget request is
-    refused with code ``budget`` before anything is stepped or evaluated.
+    or a top request) counts one, and one more per input when the request also asks for the analytic
+    Jacobian d y^(q)/du there (it tells as much as that many differences); a window counts the samples its
+    fit takes. ``max_queries_per_step`` caps them per state (the state after step k, whichever requests ask);
+    a window gets at most what is left, so it may come back not converged, and the coordinator then narrows
+    it or asks exactly. The count is the run's: a second describe of the same run neither resets it nor may
+    change the parameters (it is a resume), and a state whose count is no longer kept (more than a few
+    steps back) counts as used up. ``max_window`` caps a window's half-width along each input (sum over
+    its axes of |axis_i|), and also where trial inputs and window centres may lie: within that distance
+    of the inputs of the step that led to the state (at state 0, of its first trial input), so that the
+    budget samples y^(q) along the run's trajectory, not anywhere. An over-budget request is refused with
+    code ``budget`` before anything is stepped or evaluated.
     """
 
     max_queries_per_step: int | None = None
@@ -127,7 +133,10 @@ class SubsystemService:
         self.batch = batch
         self.run_id = run_id
         self.budget = budget or QueryBudget()
-        self._used: dict[int, int] = {}  # z-queries answered at each recent state
+        self._used: dict[tuple[str, int], int] = {}  # z-queries answered at each recent (run, state)
+        self._kept_from: dict[str, int] = {}  # per run: the oldest state whose count is kept (older: used up)
+        self._parameters: dict[str, dict[str, Any]] = {}  # per run: the parameters of its first describe
+        self._anchor: dict[int, list[float]] = {}  # per recent state: the inputs trial inputs stay near
         self.refused_over_budget = 0
         self.refused_windows = 0  # window fits given up because the model refused a sample point
         # checkpoints after every step, on this machine only, when the class can save and restore its state
@@ -195,6 +204,11 @@ class SubsystemService:
         problems = bind_parameters(self.factory, req.parameters)
         if problems:
             raise _Refused("bad_parameters", "; ".join(problems))
+        first = self._parameters.get(req.run_id)
+        if first is not None and first != req.parameters and self.budget.max_queries_per_step is not None:
+            raise _Refused("parameters_changed", f"run {req.run_id!r} was described with other parameters: a "
+                                                 "run's parameters are fixed (a describe mid-run resumes it); "
+                                                 "start a new run for other parameters")
         try:
             with contextlib.chdir(self.workdir) if self.workdir is not None else contextlib.nullcontext():
                 sub = self.factory(**req.parameters)
@@ -205,7 +219,9 @@ class SubsystemService:
             raise _Refused("bad_description", f"{self.factory.__name__}.describe() must return a Description")
         self._sub, self._run_id, self._state, self._last_step, self._before = sub, req.run_id, 0, None, None
         self._input_order = desc.input_order
-        self._used = {}
+        self._parameters.setdefault(req.run_id, dict(req.parameters))
+        self._kept_from.setdefault(req.run_id, 0)
+        self._anchor = {}  # the budget's counts are the run's and stay; where trial inputs may lie is asked anew
         if self.state_dir is not None and not self._checkpoint_path(req.run_id, 0).exists():
             self._checkpoint(sub, None)
         self._inputs = [p.name for p in desc.inputs]
@@ -261,7 +277,8 @@ class SubsystemService:
         if (req.repeatable or repeat) and not self.can_repeat:
             raise _Refused("no_checkpoints", f"{self.name} cannot repeat a step: its class cannot save and restore "
                                              "its state (save_state / restore_state)")
-        samples = self._charge(req.step + 1, len(points), req.window)  # before stepping: refused, no step
+        samples = self._charge(req.step + 1, points, req.window, req.jacobian,  # before stepping: refused,
+                               anchor=[float(v) for v in req.inputs])  # no step
         if repeat:
             assert self._before is not None
             sub.restore_state(self._before[1])
@@ -275,8 +292,13 @@ class SubsystemService:
                 sub.restore_state(self._before[1])  # a failed pass leaves the state of the last completed step
             raise
         self._state += 1
-        for old in [k for k in self._used if k < self._state - 4]:
+        self._anchor[self._state] = [float(v) for v in req.inputs]
+        kept = self._state - 4
+        for old in [k for k in self._used if k[0] == self._run_id and k[1] < kept]:
             del self._used[old]
+        for gone in [k for k in self._anchor if k < kept]:
+            del self._anchor[gone]
+        self._kept_from[self._run_id] = max(self._kept_from.get(self._run_id, 0), kept)
         # The state has moved on: whatever happens now is the answer to this step, also for a retry.
         try:
             top, jac = self._evaluate(sub, points, req.jacobian)
@@ -336,7 +358,7 @@ class SubsystemService:
         points = [self._input_map(p, f"points[{i}]") for i, p in enumerate(req.points)]
         if req.window is not None:
             self._check_window(req.window)
-        samples = self._charge(self._state, len(points), req.window)
+        samples = self._charge(self._state, points, req.window, req.jacobian)
         top, jac = self._evaluate(sub, points, req.jacobian)
         window = self._fit_window(sub, req.window, samples) if req.window is not None else None
         return pack(TopReply, run_id=req.run_id, subsystem=self.name, state=self._state, top=top, jacobian=jac,
@@ -350,8 +372,11 @@ class SubsystemService:
         if not (_finite(spec.center) and all(_finite(a) for a in spec.axes)):
             raise _Refused("non_finite", "the window holds a non-finite value")
 
-    def _charge(self, state: int, points: int, window: WindowSpec | None) -> int:
-        """Count ``points`` z-queries (and a window) against the budget of ``state``, or refuse them.
+    def _charge(self, state: int, points: list[dict[str, float]], window: WindowSpec | None, jacobian: bool = False,
+                anchor: list[float] | None = None) -> int:
+        """Count the z-queries of ``points`` (one each, and one per input more with an analytic Jacobian) and a
+        window against the budget of ``state``, or refuse them; check that they lie near the inputs of the
+        step that leads to ``state`` (``anchor``: those of a step request itself).
 
         Returns the most samples the window may take.
         """
@@ -364,20 +389,50 @@ class SubsystemService:
                                              f"{self.name} answers windows of half-width at most {widest:g} "
                                              "(its supplier's --max-window): make the coordinator's n * eps0 "
                                              f"at most {widest:g}, or set coordinator.zquery = \"exact\"")
+        if widest is not None:
+            self._near(state, points, window, widest, anchor)
         samples = window.max_samples if window is not None else 0
         if cap is None:
             return samples
-        used = self._used.get(state, 0)
+        key = (self._run_id, state)
+        kept_from = self._kept_from.get(self._run_id, 0)
+        used = self._used.get(key, 0 if state >= kept_from else cap)
+        per_point = 1 + (len(self._inputs) if jacobian and self.factory.offers_jacobian() else 0)
+        asked_count = len(points) * per_point
         least = 2 ** len(window.axes) if window is not None else 0  # the smallest grid of a window fit
-        if used + points + least > cap:
-            asked = f"{points} point{'s' if points != 1 else ''}" + (" and a window" if window is not None else "")
+        if used + asked_count + least > cap:
+            asked = f"{len(points)} point{'s' if len(points) != 1 else ''}" + (
+                f" with the Jacobian ({asked_count} z-queries)" if per_point > 1 else "") + (
+                " and a window" if window is not None else "")
+            if state < kept_from:
+                raise _Refused("budget", f"z-query budget of state {state} used up: run {self._run_id!r} went past "
+                                         f"it to state {kept_from + 4} before; {self.name} answers each state of a "
+                                         "run within its budget once (its supplier's --max-queries-per-step): "
+                                         "resume the run from its last checkpoint, or start the next run with "
+                                         "another run id (--run)")
             raise _Refused("budget", f"z-query budget of state {state} used up: {self.name} answers at most "
                                      f"{cap} z-queries per step (its supplier's --max-queries-per-step; a trial "
-                                     f"point counts one, a window the samples its fit takes); {used} answered, "
-                                     f"this request asks for {asked}. Lower coordinator.n, use analytic "
-                                     "Jacobians (jacobian = \"auto\") or ask the supplier for a larger budget")
-        self._used[state] = used + points
-        return min(samples, cap - used - points)
+                                     "point counts one, one more per input with the analytic Jacobian, a window "
+                                     f"the samples its fit takes); {used} answered, this request asks for {asked}. "
+                                     "Lower coordinator.n or ask the supplier for a larger budget")
+        self._used[key] = used + asked_count
+        return min(samples, cap - used - asked_count)
+
+    def _near(self, state: int, points: list[dict[str, float]], window: WindowSpec | None, widest: float,
+              anchor: list[float] | None) -> None:
+        """Refuse trial inputs and window centres farther than ``widest`` from the inputs of the step that led
+        to ``state`` (at state 0, from the first trial input asked there)."""
+        rows = [[p[n] for n in self._inputs] for p in points] + ([list(window.center)] if window is not None else [])
+        if not rows:
+            return
+        base = anchor if anchor is not None else self._anchor.setdefault(state, rows[0])
+        for row in rows:
+            for name, value, at in zip(self._inputs, row, base):
+                if abs(value - at) > widest * (1 + 1e-9) + 4e-6 * max(1.0, abs(at)):  # and a difference stencil
+                    raise _Refused("budget", f"the trial input {name} = {value:.6g} lies {abs(value - at):.6g} from "
+                                             f"{at:.6g}, its value at the last step: {self.name} answers within "
+                                             f"{widest:g} of it (its supplier's --max-window bounds where y^(q) "
+                                             "is sampled, around the run's trajectory)")
 
     def _fit_window(self, sub: Subsystem, spec: WindowSpec, max_samples: int | None = None) -> dict[str, Any]:
         """The fields of the :class:`WindowFit` of y^(q) over the window ``spec`` (for ``pack``)."""
@@ -408,7 +463,8 @@ class SubsystemService:
             self.refused_windows += 1
             return {"degree": 0, "coefficients": [], "error": [], "converged": False, "samples": 0}
         if self.budget.max_queries_per_step is not None:
-            self._used[self._state] = self._used.get(self._state, 0) + fit.samples
+            key = (self._run_id, self._state)
+            self._used[key] = self._used.get(key, 0) + fit.samples
         return {"degree": fit.degree, "coefficients": fit.coeffs.ravel().tolist(), "error": fit.error.tolist(),
                 "converged": fit.converged, "samples": fit.samples}
 

@@ -25,7 +25,8 @@ from ..protocol import Capabilities, WindowFit
 from ..subsystem import derivative_name
 from .plan import Plan, SubsystemPlan
 
-__all__ = ["stencil", "absorb", "check_finite", "beyond_budget", "budget_notes", "Window", "Windows"]
+__all__ = ["stencil", "absorb", "check_finite", "beyond_budget", "box_problems", "budget_notes", "Window",
+           "Windows"]
 
 FloatArray = NDArray[np.float64]
 
@@ -120,6 +121,29 @@ def beyond_budget(sp: SubsystemPlan, reach: float, caps: Capabilities | None, li
     return ""
 
 
+def box_problems(plan: Plan, settings: CoordinatorSettings, descriptions: Mapping[str, Any]) -> list[str]:
+    """The subsystems whose supplier answers y^(q) only near the inputs of the last step (``--max-window`` W)
+    while the coordinator's steps may move their inputs farther: each with what to lower (before step 0)."""
+    reach = settings.n * settings.eps0
+    out = []
+    for sp in plan.subsystems:
+        caps = descriptions[sp.name].capabilities
+        if not sp.queried or caps.max_window is None or not sp.Gz.size:
+            continue
+        moves = np.sum(np.abs(sp.Gz), axis=1) * reach  # how far a step's fast loop may move each input
+        i = int(np.argmax(moves))
+        if moves[i] > caps.max_window * (1 + 1e-12):
+            gain = float(np.sum(np.abs(sp.Gz[i])))
+            fits = caps.max_window / gain if gain else 0.0
+            out.append(f"subsystem.{sp.name}: it answers y^(q) only within {caps.max_window:g} of the inputs of "
+                       f"the last step (its supplier's --max-window), and the coordinator's fast loop may move "
+                       f"its input {sp.inputs[i]!r} by {moves[i]:.6g} (n * eps0 = {reach:g}"
+                       + (f" times the links' gains {gain:g}" if gain != 1 else "") + "): lower coordinator.eps0 "
+                       f"to {fits / settings.n:.6g} (or n * eps0 to {fits:.6g}), or ask the supplier for a wider "
+                       "--max-window")
+    return out
+
+
 def budget_notes(plan: Plan, settings: CoordinatorSettings, descriptions: Mapping[str, Any]) -> list[str]:
     """One line per subsystem whose announced budget shapes the run: queried exactly instead of by windows,
     or fewer z-queries per step than the exact form's n fast iterations may ask for (with what to change)."""
@@ -134,7 +158,8 @@ def budget_notes(plan: Plan, settings: CoordinatorSettings, descriptions: Mappin
         if why:
             lines.append(f"subsystem {sp.name}: exact z-queries, no windows: {why}")
         exact = settings.zquery == "exact" or bool(why) or not (1 <= len(sp.fd_columns) + linked <= 8)
-        per_point = 1 if sp.analytic else 1 + 2 * len(sp.fd_columns)
+        # an analytic Jacobian counts one z-query per input, as a difference per input would
+        per_point = 1 + len(sp.inputs) if sp.analytic else 1 + 2 * len(sp.fd_columns)
         cap = caps.max_queries_per_step
         if exact and cap is not None and (settings.n + 1) * per_point > cap:
             fits = cap // per_point - 1
@@ -142,7 +167,8 @@ def budget_notes(plan: Plan, settings: CoordinatorSettings, descriptions: Mappin
             lines.append(f"subsystem {sp.name} answers {cap} z-queries per step at most, and a step with n = "
                          f"{settings.n} fast iterations may ask for {(settings.n + 1) * per_point}: if the run "
                          f"stops over budget, {advice}"
-                         + ("" if sp.analytic else " (or give it an analytic Jacobian: 1 z-query per iteration)"))
+                         + ("" if sp.analytic else f" (or give it an analytic Jacobian: {1 + len(sp.inputs)} z-queries "
+                                                   "per iteration)"))
     return lines
 
 
