@@ -25,11 +25,14 @@ from .config import SystemConfig
 from .protocol.messages import (
     BatchReply,
     BatchRequest,
+    Checkpoint,
     DescribeReply,
     DescribeRequest,
     ErrorReply,
     RestoreReply,
     RestoreRequest,
+    RunRows,
+    RunStatus,
     StepReply,
     StepRequest,
     TopReply,
@@ -54,6 +57,9 @@ MESSAGES: dict[str, type[BaseModel]] = {
     "error_reply": ErrorReply,
     "batch_request": BatchRequest,
     "batch_reply": BatchReply,
+    "run_status": RunStatus,
+    "run_rows": RunRows,
+    "checkpoint": Checkpoint,
 }
 
 _SUFFIX = ".schema.json"

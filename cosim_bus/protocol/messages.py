@@ -272,12 +272,47 @@ class BatchReply(_Message):
     replies: Annotated[dict[Name, bytes], Field(max_length=MAX_PORTS)]
 
 
+class RunStatus(_Message):
+    """The coordinator's status, published for ``cosim watch`` when the run starts, as its steps go, and when it
+    ends (``message``, ``late_max_abs_g`` and ``final_z`` then)."""
+
+    kind: Literal["run_status"] = "run_status"
+    status: Literal["running", "completed", "diverged", "failed", "stopped"]
+    step: Annotated[int, Field(ge=0)]
+    steps_planned: Annotated[int, Field(ge=0)]
+    message: Annotated[str, Field(max_length=65536)] = ""
+    late_max_abs_g: float | None = None
+    final_z: Annotated[list[float | None], Field(max_length=MAX_PORTS)] | None = None
+
+
+class RunRows(_Message):
+    """Rows of results.csv as they are written (batched), for ``cosim watch``; None where a value is not
+    finite."""
+
+    kind: Literal["run_rows"] = "run_rows"
+    columns: Annotated[list[Annotated[str, Field(max_length=256)]], Field(max_length=4 * MAX_PORTS)]
+    rows: Annotated[list[Annotated[list[float | None], Field(max_length=4 * MAX_PORTS)]],
+                    Field(max_length=MAX_POINTS)]
+
+
+class Checkpoint(_Message):
+    """What a service keeps on its own disk after a step (``cosim serve --state-dir``; never on the bus): the
+    subsystem's saved state after ``state`` steps, and its reply to the step that led there (answered again
+    to a retry after a restore)."""
+
+    kind: Literal["checkpoint"] = "checkpoint"
+    state: Annotated[int, Field(ge=0)]
+    data: bytes
+    reply: bytes | None = None
+    attempt: Annotated[int, Field(ge=0, le=MAX_ATTEMPTS)] = 0
+
+
 Request = Annotated[DescribeRequest | StepRequest | TopRequest | RestoreRequest | BatchRequest,
                     Field(discriminator="kind")]
 Reply = Annotated[DescribeReply | StepReply | TopReply | RestoreReply | ErrorReply | BatchReply,
                   Field(discriminator="kind")]
 Message = Annotated[
     DescribeRequest | StepRequest | TopRequest | RestoreRequest | BatchRequest | DescribeReply | StepReply
-    | TopReply | RestoreReply | ErrorReply | BatchReply,
+    | TopReply | RestoreReply | ErrorReply | BatchReply | RunStatus | RunRows | Checkpoint,
     Field(discriminator="kind"),
 ]

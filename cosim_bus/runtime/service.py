@@ -26,6 +26,7 @@ from ..protocol import (
     BatchReply,
     BatchRequest,
     Capabilities,
+    Checkpoint,
     DescribeReply,
     DescribeRequest,
     ErrorReply,
@@ -326,8 +327,8 @@ class SubsystemService:
         path = self._checkpoint_path(self._run_id, self._state)
         tmp = path.with_suffix(".tmp")
         attempt = self._last_step[2] if self._last_step is not None else 0
-        tmp.write_bytes(msgpack.packb({"run": self._run_id, "state": self._state, "data": sub.save_state(),
-                                       "reply": reply, "attempt": attempt}, use_bin_type=True))
+        tmp.write_bytes(encode(Checkpoint(run_id=self._run_id, state=self._state, data=sub.save_state(),
+                                          reply=reply, attempt=attempt)))
         os.replace(tmp, path)
         old = self._checkpoint_path(self._run_id, self._state - 3)
         old.unlink(missing_ok=True)
@@ -341,12 +342,11 @@ class SubsystemService:
         if not path.is_file():
             raise _Refused("no_checkpoint", f"{self.name} has no checkpoint of state {req.state} of run "
                                             f"{req.run_id!r} in {self.state_dir}")
-        saved = msgpack.unpackb(path.read_bytes(), raw=False)
-        sub.restore_state(saved["data"])
+        saved = _read_checkpoint(path)
+        sub.restore_state(saved.data)
         self._state = req.state
         self._before = None
-        self._last_step = (req.run_id, req.state - 1, saved.get("attempt", 0), saved["reply"]) \
-            if saved.get("reply") else None
+        self._last_step = (req.run_id, req.state - 1, saved.attempt, saved.reply) if saved.reply else None
         return encode(RestoreReply(run_id=req.run_id, subsystem=self.name, state=self._state,
                                    derivatives=self._derivatives()))
 
@@ -503,6 +503,20 @@ class SubsystemService:
                 jac.append([[float(_lookup(got_j, o, "top_jacobian()").get(i, 0.0)) for i in self._inputs]
                             for o in self._outputs])
         return top, jac
+
+
+def _read_checkpoint(path: Path) -> Checkpoint:
+    """A checkpoint file (a :class:`Checkpoint` message; one written by an earlier version, a plain map, too)."""
+    data = path.read_bytes()
+    try:
+        saved = decode(data)
+    except ProtocolError:
+        old = msgpack.unpackb(data, raw=False)  # before checkpoints were messages: the same fields in a map
+        return Checkpoint(run_id=old["run"], state=old["state"], data=old["data"], reply=old.get("reply"),
+                          attempt=old.get("attempt", 0))
+    if not isinstance(saved, Checkpoint):
+        raise _Refused("no_checkpoint", f"{path} holds a {saved.kind!r} message, not a checkpoint")
+    return saved
 
 
 def handle_batch(payload: bytes, answer: Callable[[str, bytes, str], bytes], names: Collection[str]) -> bytes:

@@ -19,6 +19,7 @@ from cosim_bus.protocol import (
     BatchReply,
     BatchRequest,
     Capabilities,
+    Checkpoint,
     DescribeReply,
     DescribeRequest,
     ErrorReply,
@@ -26,6 +27,8 @@ from cosim_bus.protocol import (
     PortInfo,
     RestoreReply,
     RestoreRequest,
+    RunRows,
+    RunStatus,
     StepReply,
     StepRequest,
     TopReply,
@@ -81,6 +84,11 @@ SAMPLES = {
     "top_values with window": TopReply(
         run_id="run-1", subsystem="A", state=1, top=[[0.0]],
         window=WindowFit(degree=0, coefficients=[-0.0], error=[0.0], converged=False, samples=1)),
+    # what the coordinator publishes for cosim watch, and what a service keeps on its own disk
+    "run_status": RunStatus(run_id="run-1", status="completed", step=100, steps_planned=100, message="done",
+                            late_max_abs_g=4.25e-05, final_z=[-0.088331, None]),
+    "run_rows": RunRows(run_id="run-1", columns=["t", "z.z"], rows=[[0.0, 1.0], [0.1, None]]),
+    "checkpoint": Checkpoint(run_id="run-1", state=3, data=b"\x00\x01", reply=b"\x81", attempt=1),
 }
 
 

@@ -64,6 +64,8 @@ def conform(value: Any, schema: dict[str, Any], root: dict[str, Any], where: str
         ok = isinstance(value, int | float) and not isinstance(value, bool)
     elif kind == "integer":
         ok = isinstance(value, int) and not isinstance(value, bool)
+    elif kind == "string" and schema.get("format") == "binary":
+        ok = isinstance(value, bytes)  # msgpack bin: what JSON Schema spells a binary string
     else:
         ok = kind not in _TYPES or isinstance(value, _TYPES[kind])
     if not ok:
@@ -108,6 +110,7 @@ def test_one_file_per_wire_message_and_one_for_the_system_file():
                      "step_reply.schema.json", "top_request.schema.json", "top_reply.schema.json",
                      "restore_request.schema.json", "restore_reply.schema.json",
                      "error_reply.schema.json", "batch_request.schema.json", "batch_reply.schema.json",
+                     "run_status.schema.json", "run_rows.schema.json", "checkpoint.schema.json",
                      "system.schema.json"}
     assert (SCHEMA_DIR / "README.md").is_file()
 
@@ -190,7 +193,8 @@ def test_wire_maps_conform_to_their_message_schema(sample):
     name = {"describe": "describe_request", "description": "describe_reply", "step": "step_request",
             "stepped": "step_reply", "top": "top_request", "top_values": "top_reply",
             "restore": "restore_request", "restored": "restore_reply", "error": "error_reply",
-            "batch": "batch_request", "batch_replies": "batch_reply"}[message.kind]
+            "batch": "batch_request", "batch_replies": "batch_reply", "run_status": "run_status",
+            "run_rows": "run_rows", "checkpoint": "checkpoint"}[message.kind]
     schema = _committed(f"{name}.schema.json")
     assert conform(wire, schema, schema) == []
     # every field the model has is in the schema, and no other
