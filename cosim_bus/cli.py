@@ -3,7 +3,8 @@
 Exit codes: 0 the run completed; 1 it diverged or failed (results so far are on disk); 2 the system
 file or the arguments are wrong (nothing ran); 128 + the signal's number (143, 129) when SIGTERM or SIGHUP
 stopped ``cosim run`` or ``cosim coordinate`` (the summary says so; the completed steps are kept).
-``cosim serve``, ``cosim router`` and ``cosim watch`` stop cleanly on SIGTERM, SIGINT and SIGHUP (exit 0).
+``cosim serve``, ``cosim router`` and ``cosim watch`` stop cleanly on SIGTERM, SIGINT and SIGHUP (exit 0);
+``cosim watch --timeout S`` exits 1 when S seconds pass without any status or row of the run.
 """
 
 from __future__ import annotations
@@ -164,12 +165,16 @@ def _per_step(value: float | None, one: str, many: str) -> str:
 
 
 def _finish(summary: Any, out: Path, plots_wanted: bool) -> int:
+    from .numerics.control import drifting
+
     plots = []
     if plots_wanted:
         from .plotting import plot_run
 
         plots = plot_run(out)
     verdict = "converged" if summary.converged else "did not converge"
+    if not summary.converged and drifting(summary.late_max_abs_s, summary.late_max_abs_g, summary.tol):
+        verdict = "s converged, g drifts above tol"  # s = 0 at the step ends: see the diagnosis
     z = _some([f"{k} = {v:.6g}" for k, v in summary.final_z.items()], "boundary variables in summary.json")
     print(f"{summary.status}: {summary.message}" if summary.status != "completed" else
           f"completed: {summary.steps} steps in {summary.loop_s:.3g} s ({summary.steps_per_s:,.0f} steps/s), "
@@ -402,21 +407,24 @@ def cmd_router(args: argparse.Namespace) -> int:
 def cmd_watch(args: argparse.Namespace) -> int:
     import threading
 
-    from .runtime.distributed import on_stop_signals
-    from .transport.zenoh_bus import linked, open_session, watch_run
+    from .runtime.distributed import Reachability, on_stop_signals
+    from .transport.zenoh_bus import open_session, watch_run
 
     stop = threading.Event()
     on_stop_signals(lambda *_: stop.set())
     columns: list[str] = []
+    seen: dict[str, bool] = {}  # "run": its status or rows came; "ended": a final status came
 
     def on_status(info: dict[str, Any]) -> None:
         if not isinstance(info, dict):
             return  # not a status message: dropped
         line = f"[{info.get('status')}] step {info.get('step')}/{info.get('steps_planned')}"
+        seen["run"] = True
+        seen["ended"] = info.get("status") in ("completed", "diverged", "failed")
         if info.get("message"):
             line += f": {info['message']}"
         print(line, flush=True)
-        if info.get("status") in ("completed", "diverged", "failed") and not args.follow:
+        if seen["ended"] and not args.follow:
             stop.set()
 
     def on_rows(batch: dict[str, Any]) -> None:
@@ -424,6 +432,7 @@ def cmd_watch(args: argparse.Namespace) -> int:
         if not isinstance(rows, list) or not all(isinstance(r, list) and all(
                 v is None or isinstance(v, int | float) for v in r) for r in rows):
             return  # not a batch of rows: dropped
+        seen["run"] = True
         if not columns:
             columns.extend(str(c) for c in batch.get("columns", []) if isinstance(batch.get("columns"), list))
             if args.rows:
@@ -433,25 +442,54 @@ def cmd_watch(args: argparse.Namespace) -> int:
                 print("  ".join("n/a" if v is None else f"{v:.6g}" for v in r), flush=True)
 
     bus = _bus(args)
+    code = 0
     with open_session(bus) as session:
         subs = watch_run(session, args.run, on_status, on_rows)
         print(f"cosim watch: run {args.run!r}; waiting for status ...", flush=True)
-        started = time.monotonic()
-        deadline = None if args.timeout is None else started + args.timeout
-        alone = False  # told that nothing is reachable, not yet that it is
+        deadline = None if args.timeout is None else time.monotonic() + args.timeout
+        reach = Reachability(session, bus.connect, "cosim watch", lambda line: print(line, flush=True))
         while not stop.wait(0.2):
-            now = time.monotonic()
-            if deadline is not None and now > deadline:
-                print("cosim watch: timeout", flush=True)
+            if deadline is not None and time.monotonic() > deadline:
+                if seen.get("run"):  # it saw the run: watched as long as asked
+                    print(f"cosim watch: timeout after {args.timeout:g} s"
+                          + ("" if seen.get("ended") else "; the run had not ended"), flush=True)
+                else:
+                    print(_unseen(session, args.run, args.timeout, reach), file=sys.stderr, flush=True)
+                    code = 1
                 break
-            if bus.connect and now - started > 2.0 and alone == linked(session):
-                alone = not alone
-                print(f"cosim watch: nothing reachable at {', '.join(bus.connect)} yet; is a router running "
-                      f"there (cosim router --listen {bus.connect[0]})?" if alone else
-                      f"cosim watch: connected to {', '.join(bus.connect)}", flush=True)
+            reach.check()
         for s in subs:
             s.undeclare()
-    return 0
+    return code
+
+
+def _unseen(session: Any, run: str, timeout: float, reach: Any) -> str:
+    """Why ``cosim watch`` saw nothing of run ``run`` within ``timeout`` seconds: nothing was reachable, the
+    runs the bus does have (the closest as a guess), or no coordinator running it."""
+    import difflib
+
+    from .runtime.distributed import router_command, runs_seen
+    from .transport.zenoh_bus import alive_subsystems, linked
+
+    text = f"cosim watch: timeout after {timeout:g} s without any status of run {run!r}"
+    where = ", ".join(reach.endpoints)
+    if reach.endpoints and not reach.reached and not linked(session):
+        return (f"{text}: nothing was reachable at {where}; is a router running there "
+                f"({router_command(reach.endpoints[0])})?")
+    by_run: dict[str, set[str]] = {}
+    for r, name in alive_subsystems(session, timeout=1.0, runs=[run]):
+        by_run.setdefault(r, set()).add(name)
+    here = sorted(by_run.pop(run, set()))
+    text += f": no coordinator published one (is `cosim coordinate ... --run {run}` running?)"
+    if here:
+        text += f"; run {run!r} has subsystems {_some(here)}, waiting for their coordinator"
+    if by_run:
+        runs = runs_seen(by_run)
+        text += "; on the bus: " + "; ".join(f"run {r!r} has {_some(sorted(by_run[r]))}" for r in runs[:5])
+        guess = difflib.get_close_matches(run, runs, n=1)
+        if guess:
+            text += f"; did you mean cosim watch {guess[0]}?"
+    return text
 
 
 def cmd_fmu(args: argparse.Namespace) -> int:
@@ -633,7 +671,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("run", metavar="RUN", help="run id")
     p.add_argument("--rows", action="store_true", help="print every results row as well")
     p.add_argument("--follow", action="store_true", help="keep watching after the run ends")
-    p.add_argument("--timeout", type=float, default=None, metavar="S", help="stop watching after S seconds")
+    p.add_argument("--timeout", type=float, default=None, metavar="S",
+                   help="stop watching after S seconds (exit code 1 if nothing of the run was seen by then)")
     bus_flags(p)
     p.set_defaults(func=cmd_watch)
 

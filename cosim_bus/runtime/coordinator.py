@@ -32,7 +32,7 @@ from ..errors import (
     SubsystemError,
 )
 from ..numerics import fd_steps, multirate_update, multirate_update_scalar
-from ..numerics.control import StepRecord, diagnose, growing
+from ..numerics.control import DriftRow, StepRecord, diagnose, drift_advice, drifting, growing
 from ..protocol import (
     DescribeReply,
     DescribeRequest,
@@ -48,6 +48,7 @@ from ..protocol import (
 from ..transport.base import Transport
 from .coupling import HELD, Coupling, Pass, coupling_problems, make_coupling, stability_note
 from .exchange import Exchange, FaultPolicy
+from .junctions import expand_junctions
 from .plan import Plan, SubsystemPlan, compile_plan
 from .results import ResultsWriter, RunSummary, write_summary
 from .zquery import Windows, absorb, box_problems, check_finite, stencil
@@ -130,6 +131,32 @@ class Coordinator:
             return head + ("raise n * eps0 if z cannot follow the drift of s, lower eps0 if the remnant |J^-1 R| "
                            "exceeds eps0, or raise lambda if J is too small")
         return head + diagnose(loop.history, co.n, co.eps0, co.lam)
+
+    def _drift(self, stats: _Stats) -> str:
+        """For a completed run whose s converged while |g| did not: the within-step drift of g on rows of
+        index 2 or more, and what reduces it ("" if that is not what the run shows)."""
+        run, co, plan = self.config.run, self.config.coordinator, self.plan
+        if plan is None or not drifting(stats.late_s, stats.late_g, run.tol):
+            return ""
+        expansion = expand_junctions(self.config, self.descriptions)
+        origin = expansion.origin()
+        outputs = {c.name: c.outputs for c in expansion.config.constraints}
+        sources = [n for n, d in self.descriptions.items() if not d.inputs]
+        late = stats.late_rows if stats.late_rows is not None else np.full(len(plan.constraints), stats.late_g)
+        rows = []
+        for name, r, g in zip(plan.constraints, plan.index, late.tolist()):
+            if g < run.tol:
+                continue
+            integral = None
+            compiled = origin[name][0] if name in origin else None
+            row = next((x for x in compiled.rows if x.name == name), None) if compiled is not None else None
+            # a junction's equality row that compares efforts or flows, not yet their integrals
+            if compiled is not None and row is not None and row.meaning.startswith(("equal efforts", "equal flows")):
+                integral = (compiled.junction, "momentum" if compiled.kind == "common-effort" else "displacement",
+                            compiled.providers)
+            held = tuple(n for n in sources if any(ref.partition(".")[0] == n for ref in outputs.get(name, {})))
+            rows.append(DriftRow(name, int(r), float(g), held, integral))
+        return drift_advice(rows, stats.late_s, run.tol, co.lam, run.dt, co.coupling, co.coupling_order, sources)
 
     @property
     def transport(self) -> Transport:
@@ -281,7 +308,9 @@ class Coordinator:
         converged = (status == "completed" and stats.late_g < cfg.tol and stats.late_s < cfg.tol)
         queries = self.exchange.queries
         round_trips = self.exchange.round_trips
-        diagnosis = "" if converged or status == "failed" else self._diagnosis(loop)
+        diagnosis = ""
+        if not converged and status != "failed":  # s converged while g drifts, or what Eq. 50 asks to change
+            diagnosis = (self._drift(stats) if status == "completed" else "") or self._diagnosis(loop)
         summary = RunSummary(
             status=status, message=message, run_id=self.run_id, transport=self.transport_name,
             steps=done, steps_planned=N, dt=cfg.dt, t_end=cfg.t_end, t_reached=done * cfg.dt,
@@ -330,6 +359,7 @@ class _Stats:
         self.t_late = t_late
         self.max_g = self.max_s = 0.0
         self.late_g = self.late_s = math.nan
+        self.late_rows: FloatArray | None = None  # late max |g| of each constraint
 
     def add(self, t: float, s: FloatArray, g: FloatArray) -> None:
         sg, ss = float(np.abs(g).max()), float(np.abs(s).max())
@@ -337,6 +367,8 @@ class _Stats:
         if t >= self.t_late - 1e-12:
             self.late_g = sg if math.isnan(self.late_g) else max(self.late_g, sg)
             self.late_s = ss if math.isnan(self.late_s) else max(self.late_s, ss)
+            rows = np.abs(np.asarray(g, dtype=float))
+            self.late_rows = rows if self.late_rows is None else np.fmax(self.late_rows, rows)
 
 
 @dataclass(slots=True)

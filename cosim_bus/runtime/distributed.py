@@ -11,6 +11,7 @@ starts end with it, even when it is killed (:func:`die_with_parent`).
 from __future__ import annotations
 
 import ctypes
+import difflib
 import os
 import signal
 import socket
@@ -31,6 +32,7 @@ from ..transport.zenoh_bus import (
     RunMonitor,
     ServiceHost,
     ZenohTransport,
+    alive_subsystems,
     linked,
     open_session,
     send_stop,
@@ -43,7 +45,7 @@ from .results import RunSummary, write_summary
 from .service import QueryBudget, SubsystemService
 
 __all__ = ["serve", "coordinate", "run_embedded", "free_port", "DEFAULT_RUN", "Stopped", "StopSignals",
-           "on_stop_signals", "die_with_parent"]
+           "on_stop_signals", "die_with_parent", "Reachability", "router_command", "runs_seen"]
 
 #: The run id services and coordinator use when none is given.
 DEFAULT_RUN = "default"
@@ -177,6 +179,41 @@ def die_with_parent(parent_pid: int) -> bool:
     return os.getppid() == parent_pid  # after prctl: a parent that ended before it is seen here
 
 
+# -- reachability ------------------------------------------------------------------------------------------
+def router_command(locator: str) -> str:
+    """The command that starts a router at ``locator`` (with the TLS flags as placeholders for tls/)."""
+    tls = " --tls-ca CA --tls-cert CERT --tls-key KEY" if locator.startswith("tls/") else ""
+    return f"cosim router --listen {locator}{tls}"
+
+
+class Reachability:
+    """Tells, once ``after`` seconds have passed with nothing reachable at the locators a session was given to
+    connect to, that nothing is, and tells again when something is (``cosim serve``, ``cosim watch``: a peer
+    keeps retrying silently). Call :meth:`check` now and then."""
+
+    def __init__(self, session: Any, endpoints: Sequence[str], who: str, report: Report,
+                 after: float = 2.0) -> None:
+        self.session = session
+        self.endpoints = list(endpoints)
+        self.who = who
+        self.report = report
+        self.since = time.monotonic() + after
+        self.alone = False  # told that nothing is reachable, not yet that something is
+        self.reached = False  # ever connected
+
+    def check(self) -> None:
+        if not self.endpoints:
+            return
+        now_linked = linked(self.session)
+        if time.monotonic() >= self.since and now_linked == self.alone:
+            self.alone = not self.alone
+            where = ", ".join(self.endpoints)
+            self.report(f"{self.who}: nothing reachable at {where} {'any more' if self.reached else 'yet'}; is a "
+                        f"router running there ({router_command(self.endpoints[0])})?" if self.alone else
+                        f"{self.who}: connected to {where}")
+        self.reached = self.reached or now_linked
+
+
 def serve(target: str, name: str | Sequence[str], run_id: str, bus: BusOptions, *, publish: bool = True,
           report: Report = print, state_dir: Path | None = None, budget: QueryBudget | None = None,
           parent_pid: int | None = None) -> int:
@@ -222,7 +259,9 @@ def serve(target: str, name: str | Sequence[str], run_id: str, bus: BusOptions, 
         limits = f"; budget: {budget.describe()}" if budget is not None and budget != QueryBudget() else ""
         report(f"cosim serve: {', '.join(names)} = {target} on run {run_id!r} ({bus.describe()}){limits}; "
                "waiting for requests")
+        reach = Reachability(session, bus.connect, "cosim serve", report)
         while not any(host.wait(0.5 / len(hosts)) for host in hosts):
+            reach.check()
             if parent_pid is not None and os.getppid() != parent_pid:
                 report(f"cosim serve: the process that started it (pid {parent_pid}) has ended; stopping")
                 break
@@ -260,8 +299,10 @@ def coordinate(system: SystemFile, bus: BusOptions, run_id: str, out_dir: Path, 
         found = wait_for_subsystems(session, run_id, names, wait, report, abort=abort, endpoints=bus.connect)
         missing = [n for n in names if n not in found]
         if missing:
-            raise SubsystemUnavailable(_missing_message(system, bus, run_id, missing, found, wait,
-                                                        alone=bool(bus.connect) and not linked(session)),
+            alone = bool(bus.connect) and not linked(session)
+            seen = set() if alone else alive_subsystems(session, timeout=1.0, runs=[run_id])
+            raise SubsystemUnavailable(_missing_message(system, bus, run_id, missing, found, wait, alone=alone,
+                                                        seen=seen),
                                        subsystem=missing[0])
         transport = ZenohTransport(session, run_id, names, timeout, is_router=bus.mode == "router")
         co = Coordinator(system.config, transport, run_id=run_id, transport_name="zenoh", faults=faults,
@@ -299,18 +340,100 @@ def free_port(host: str = "127.0.0.1") -> int:
 
 
 def _missing_message(system: SystemFile, bus: BusOptions, run_id: str, missing: Sequence[str],
-                     found: Iterable[str], wait: float, alone: bool) -> str:
-    """What to do about subsystems not found before step 0: the commands that start them, runnable from
-    here; first the router, when the session reached nothing at the locators it was given."""
-    connect = f" --connect {bus.connect[0]}" if bus.connect else ""
-    hints = "; ".join(f"cosim serve {_target_from_here(system.config.subsystem(n).source, system.base_dir)} "
-                      f"--name {n} --run {run_id}{connect}" for n in missing)
-    text = (f"subsystem{'s' if len(missing) > 1 else ''} {', '.join(missing)} not found on run {run_id!r} "
+                     found: Iterable[str], wait: float, alone: bool,
+                     seen: Iterable[tuple[str, str]] = ()) -> str:
+    """What to do about subsystems not found before step 0, from what the coordinator did see on the bus
+    (``seen``: the (run, name) pairs alive there): subsystems alive on other runs (a run id mistyped here or
+    there), names on this run close to a missing one (a --name mistyped), under TLS what access control hides;
+    then the commands that start them, runnable from here; first the router, when the session reached
+    nothing at the locators it was given."""
+    names = [s.name for s in system.config.subsystems]
+    many = len(missing) > 1
+    text = (f"subsystem{'s' if many else ''} {', '.join(missing)} not found on run {run_id!r} "
             f"after {wait:g} s (found: {', '.join(sorted(found)) or 'none'}).")
     if alone:
         text += (f" Nothing was reachable at {', '.join(bus.connect)}: start a router there first "
-                 f"(cosim router --listen {bus.connect[0]}), or check the address.")
-    return f"{text} Start {'them' if len(missing) > 1 else 'it'} with: {hints}"
+                 f"({router_command(bus.connect[0])}), or check the address.")
+    by_run: dict[str, set[str]] = {}
+    for run, name in seen:
+        by_run.setdefault(run, set()).add(name)
+    strangers = sorted(by_run.pop(run_id, set()) - set(names))  # on this run, but not in the system file
+    for n in missing:
+        close = _close_name(n, strangers)
+        if close:
+            text += (f" Found {close!r} on run {run_id!r}: is it {n}"
+                     + (" (names are case-sensitive)?" if close.lower() == n.lower() else "?"))
+    guess = ""
+    if by_run:
+        runs = runs_seen(by_run)
+        text += " On the bus: " + "; ".join(f"run {r!r} has {_some(sorted(by_run[r]))}" for r in runs[:5]) + (
+            f"; and {len(runs) - 5} more runs" if len(runs) > 5 else "") + "."
+        ours = [r for r in runs if by_run[r] & set(names)]  # runs with subsystems of this system
+        if not set(found):  # nothing of the system here: this run id is the odd one
+            guess = next(iter(difflib.get_close_matches(run_id, ours, n=1)), "") or next(
+                (r for r in ours if set(missing) <= by_run[r]), "")
+            if guess:
+                text += f" Did you mean --run {guess}?"
+        else:  # the others are here: those elsewhere were started with another --run
+            for r in ours:
+                there = [n for n in missing if n in by_run[r]]
+                if there:
+                    text += (f" {', '.join(there)} {'are' if len(there) > 1 else 'is'} on run {r!r}: "
+                             f"started with --run {r} instead of --run {run_id}?")
+    connect = f" --connect {bus.connect[0]}" if bus.connect else ""
+    tls = bool(bus.connect) and bus.connect[0].startswith("tls/")
+    if tls:  # as docs/security.md starts a supplier: a client, with its own certificate
+        connect = f" --mode client{connect} --tls-ca CA --tls-cert CERT --tls-key KEY"
+        acl = f"cosim acl {_path_from_here(system)} --run {run_id}"
+        if many:
+            text += (" Under access control a service whose certificate's identity is not allowed for its "
+                     "subsystem cannot declare itself, so nothing of it is seen: if they run, check that each "
+                     "one's certificate's CN is the identity the router's ACL gives its subsystem (by default "
+                     f"the subsystem's name, unless --supplier NAME=ID gave another; {acl} names them).")
+        else:
+            text += (f" Under access control a service whose certificate's identity is not allowed for subsystem "
+                     f"{missing[0]} cannot declare itself, so nothing of it is seen: if it runs, check that its "
+                     f"certificate's CN is the identity the router's ACL gives subsystem {missing[0]} "
+                     f"({missing[0]}, unless --supplier {missing[0]}=ID gave another; {acl} names it).")
+        if not set(found):
+            text += (" Seeing none at all, check this coordinator's certificate too: its CN must be the ACL's "
+                     "coordinator identity (coordinator, unless --coordinator ID gave another), else the router "
+                     "shows it nothing.")
+    hints = "; ".join(f"cosim serve {_target_from_here(system.config.subsystem(n).source, system.base_dir)} "
+                      f"--name {n} --run {run_id}{connect}" for n in missing)
+    them = "them" if many else "it"
+    start = f"Else start {them} on run {run_id!r} with" if guess else f"Start {them} with"
+    return f"{text} {start}: {hints}"
+
+
+def runs_seen(by_run: dict[str, set[str]]) -> list[str]:
+    """The runs of ``by_run`` (run -> names alive on it), those with the most subsystems first."""
+    return sorted(by_run, key=lambda r: (-len(by_run[r]), r))
+
+
+def _close_name(name: str, candidates: Sequence[str]) -> str:
+    """The candidate most like ``name``: the same but for case, else the closest by difflib; "" if none."""
+    same = [c for c in candidates if c.lower() == name.lower()]
+    if same:
+        return same[0]
+    lowered = {c.lower(): c for c in candidates}
+    close = difflib.get_close_matches(name.lower(), list(lowered), n=1)
+    return lowered[close[0]] if close else ""
+
+
+def _some(items: list[str]) -> str:
+    """A list for one line of a message: all of it up to 6 items, else the first three and the last."""
+    return ", ".join(items) if len(items) <= 6 else ", ".join(items[:3]) + f", ..., {items[-1]} ({len(items)})"
+
+
+def _path_from_here(system: SystemFile) -> str:
+    """The system file's path as given from the current directory (SYSTEM.toml for a dict's system)."""
+    if system.path is None:
+        return "SYSTEM.toml"
+    try:
+        return str(system.path.resolve().relative_to(Path.cwd()))
+    except ValueError:
+        return str(system.path)
 
 
 def _target_from_here(source: str, base_dir: Path) -> str:

@@ -80,10 +80,8 @@ class Exchange:
         self._resumed: set[tuple[str, int]] = set()  # (subsystem, state) brought back once already
 
     def send(self, phase: Phase, requests: Mapping[str, bytes]) -> Any:
-        """Send a round at once and return the transport's handle for :meth:`__call__` (None when the
-        transport cannot send ahead: the round then goes out when it is collected)."""
-        send = getattr(self.transport, "send", None)
-        return send(phase, requests) if send is not None else None
+        """Send a round at once and return the transport's handle for :meth:`__call__`."""
+        return self.transport.send(phase, requests)
 
     def raw(self, phase: Phase, requests: Mapping[str, bytes]) -> dict[str, bytes]:
         """One plain round trip (the handshake's): reply bytes by name, counted, no retries."""
@@ -94,17 +92,16 @@ class Exchange:
     @property
     def queries(self) -> int:
         """Bus queries sent (a batch to a process serving several subsystems counts one)."""
-        return int(getattr(self.transport, "queries", 0))
+        return self.transport.queries
 
     @property
     def batches(self) -> dict[str, list[str]]:
-        return dict(getattr(self.transport, "batches", {}))
+        return dict(self.transport.batches)
 
     def use_batches(self, batches: Mapping[str, str]) -> None:
         """Tell the transport which subsystems one process serves, if it can batch their requests."""
-        use = getattr(self.transport, "use_batches", None)
-        if batches and use is not None:
-            use(batches)
+        if batches:
+            self.transport.use_batches(batches)
 
     def __call__(self, phase: Phase, requests: Mapping[str, Any], step: int | None, sent: Any = None
                  ) -> dict[str, Any]:
@@ -269,14 +266,14 @@ class Exchange:
         self.report(f"  {what} after {seconds:.2f} s; continuing at step {step}")
 
     def _connected(self) -> bool:
-        return bool(getattr(self.transport, "connected", lambda: True)())
+        return self.transport.connected()
 
     def _alive(self, name: str) -> bool:
-        return bool(getattr(self.transport, "alive", lambda n: True)(name))
+        return self.transport.alive(name)
 
     def _responsive(self) -> bool:
-        return bool(getattr(self.transport, "responsive", lambda: True)())
+        return self.transport.responsive()
 
     def _timeout(self) -> float:
-        return float(getattr(self.transport, "timeout", 0.0))
+        return float(self.transport.timeout)
 

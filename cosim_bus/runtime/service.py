@@ -11,7 +11,7 @@ import contextlib
 import logging
 import math
 import os
-from collections.abc import Callable, Collection, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -23,8 +23,6 @@ from .. import PROTOCOL_VERSION, __version__
 from ..errors import ProtocolError
 from ..numerics.chebyshev import fit_adaptive
 from ..protocol import (
-    BatchReply,
-    BatchRequest,
     Capabilities,
     Checkpoint,
     DescribeReply,
@@ -43,10 +41,11 @@ from ..protocol import (
     encode,
     pack,
 )
+from ..protocol.batch import handle_batch
 from ..subsystem import Description, Inputs, Subsystem
 from .loader import bind_parameters
 
-__all__ = ["SubsystemService", "QueryBudget", "handle_batch"]
+__all__ = ["SubsystemService", "QueryBudget", "handle_batch"]  # handle_batch: from protocol.batch
 
 log = logging.getLogger(__name__)
 
@@ -517,29 +516,6 @@ def _read_checkpoint(path: Path) -> Checkpoint:
     if not isinstance(saved, Checkpoint):
         raise _Refused("no_checkpoint", f"{path} holds a {saved.kind!r} message, not a checkpoint")
     return saved
-
-
-def handle_batch(payload: bytes, answer: Callable[[str, bytes, str], bytes], names: Collection[str]) -> bytes:
-    """Answer a :class:`BatchRequest` to the subsystems ``names`` that this process serves.
-
-    ``answer(name, request, phase)`` answers one request as that subsystem's own queryable would, so a
-    batched request and a single one get the same reply. A batch that cannot be read, or that names a
-    subsystem served elsewhere, gets an :class:`ErrorReply` and nothing is answered.
-    """
-    run_id = ""
-    try:
-        msg = decode(payload)
-        run_id = getattr(msg, "run_id", "")
-        if not isinstance(msg, BatchRequest):
-            raise ProtocolError(f"this key serves batch requests, got {msg.kind!r}", code="wrong_kind")
-        elsewhere = sorted(n for n in msg.requests if n not in names)
-        if elsewhere:
-            raise ProtocolError(f"this process serves {', '.join(sorted(names))}, not {', '.join(elsewhere)}",
-                                code="wrong_subsystem")
-    except ProtocolError as exc:
-        return encode(ErrorReply(run_id=run_id, code=exc.code, message=str(exc)))
-    replies = {name: answer(name, data, msg.phase) for name, data in msg.requests.items()}
-    return pack(BatchReply, run_id=msg.run_id, replies=replies)
 
 
 def _lookup(values: Mapping[str, Any], key: str, where: str) -> Any:

@@ -2,13 +2,13 @@
 
 * :func:`open_session` opens a session from :class:`BusOptions` (mode, connect, listen, a JSON5 config file,
   multicast scouting off unless asked for) and turns Zenoh's errors into :class:`TransportError`.
-* :class:`ServiceHost` puts a :class:`SubsystemService` on the bus: queryables for describe, step and top, a
+* :class:`ServiceHost` puts a service (a request handler) on the bus: queryables for describe, step and top, a
   liveliness token, and a publication of every step reply.
 * :class:`ZenohTransport` is the coordinator's side of the transport interface: one querier per subsystem
   and phase; a phase's requests go out at once and every reply is counted (a vanished queryable answers
   with zero replies and no error, so silence is detected, not assumed).
 * :class:`RunMonitor` publishes the coordinator's status and rows; :func:`wait_for_subsystems` watches the
-  liveliness tokens at start-up.
+  liveliness tokens at start-up, and :func:`alive_subsystems` lists the subsystems alive on every run.
 """
 
 from __future__ import annotations
@@ -25,11 +25,11 @@ import zenoh
 
 from ..errors import ProtocolError, SubsystemError, SubsystemUnavailable, TransportError
 from ..protocol import BatchReply, BatchRequest, ErrorReply, decode, keys, pack
-from ..runtime.service import SubsystemService, handle_batch
-from .base import Phase
+from ..protocol.batch import handle_batch
+from .base import Phase, Service, Transport
 
 __all__ = ["BusOptions", "open_session", "ServiceHost", "BatchHost", "ZenohTransport", "RunMonitor",
-           "wait_for_subsystems", "linked", "send_stop", "watch_run"]
+           "wait_for_subsystems", "alive_subsystems", "linked", "send_stop", "watch_run"]
 
 
 @dataclass(frozen=True)
@@ -115,7 +115,7 @@ class ServiceHost:
     :meth:`stop` is called (e.g. from a signal handler).
     """
 
-    def __init__(self, session: zenoh.Session, service: SubsystemService, run_id: str,
+    def __init__(self, session: zenoh.Session, service: Service, run_id: str,
                  publish: bool = True) -> None:
         self.session = session
         self.service = service
@@ -224,7 +224,7 @@ class BatchHost:
             self.hosts[name].publish_reply(phase, reply)
 
 
-class ZenohTransport:
+class ZenohTransport(Transport):
     """The coordinator's transport over Zenoh.
 
     Parameters
@@ -466,6 +466,35 @@ def wait_for_subsystems(session: zenoh.Session, run_id: str, names: Sequence[str
         sub.undeclare()
     with lock:
         return set(found)
+
+
+#: The liveliness tokens of every subsystem of every run (``keys.sub_alive_all`` takes one run only).
+_ALIVE_EVERY_RUN = f"{keys.ROOT}/*/sub/*/alive"
+
+
+def alive_subsystems(session: zenoh.Session, timeout: float = 1.0, runs: Sequence[str] = ()) -> set[tuple[str, str]]:
+    """The (run id, subsystem name) pairs whose liveliness tokens the session sees now, on every run.
+
+    One liveliness query over all runs, and one per run of ``runs`` (access-control rules may allow a run's
+    own tokens where they deny the wildcard over all runs), each ending by ``timeout`` seconds at most. What
+    the session may not see, or cannot reach, is simply absent.
+    """
+    handlers = []
+    for selector in (_ALIVE_EVERY_RUN, *(keys.sub_alive_all(run) for run in runs)):
+        try:
+            handlers.append(session.liveliness().get(selector, timeout=timeout))
+        except zenoh.ZError:
+            continue
+    seen: set[tuple[str, str]] = set()
+    for handler in handlers:
+        for reply in handler:
+            if reply.ok is None:
+                continue
+            key = str(reply.ok.key_expr)
+            name = keys.name_from_alive(key)
+            if name and key.startswith(f"{keys.ROOT}/"):
+                seen.add((key.split("/")[1], name))
+    return seen
 
 
 def send_stop(session: zenoh.Session, run_id: str) -> None:

@@ -177,6 +177,7 @@ def test_watch_prints_live_status(procs: Processes, router, tmp_path):
     out, _ = watch.communicate(timeout=30)
     assert out.count("[running] step 0/500") == 1, out  # once, though step 0's row follows the status
     assert "[completed] step 500/500: completed 500 steps" in out
+    assert watch.returncode == 0  # it saw the run end (one it never sees ends with 1: tests/bus/test_hints.py)
 
 
 def test_watch_says_when_nothing_is_reachable_and_when_it_is(procs: Processes):
