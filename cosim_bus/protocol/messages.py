@@ -282,7 +282,7 @@ class RunStatus(_Message):
     steps_planned: Annotated[int, Field(ge=0)]
     message: Annotated[str, Field(max_length=65536)] = ""
     late_max_abs_g: float | None = None
-    final_z: Annotated[list[float | None], Field(max_length=MAX_PORTS)] | None = None
+    final_z: Annotated[dict[Name, float | None], Field(max_length=MAX_PORTS)] | None = None
 
 
 class RunRows(_Message):

@@ -86,7 +86,7 @@ SAMPLES = {
         window=WindowFit(degree=0, coefficients=[-0.0], error=[0.0], converged=False, samples=1)),
     # what the coordinator publishes for cosim watch, and what a service keeps on its own disk
     "run_status": RunStatus(run_id="run-1", status="completed", step=100, steps_planned=100, message="done",
-                            late_max_abs_g=4.25e-05, final_z=[-0.088331, None]),
+                            late_max_abs_g=4.25e-05, final_z={"z": -0.088331, "w": None}),
     "run_rows": RunRows(run_id="run-1", columns=["t", "z.z"], rows=[[0.0, 1.0], [0.1, None]]),
     "checkpoint": Checkpoint(run_id="run-1", state=3, data=b"\x00\x01", reply=b"\x81", attempt=1),
 }
