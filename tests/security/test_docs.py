@@ -1,4 +1,4 @@
-"""docs/security.md: every ``cosim`` command it shows parses."""
+"""docs/security.md: every ``cosim`` command it shows parses, and the deployment it shows runs as written."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import pytest
 
 from cosim_bus.cli import build_parser
 
-from ..bus.conftest import ROOT
+from ..bus.conftest import ROOT, cosim
 
 DOC = ROOT / "docs" / "security.md"
 
@@ -52,3 +52,44 @@ def _number(v: object) -> float | None:
         return float(str(v))
     except ValueError:
         return None
+
+
+def test_the_guide_runs_as_shown(procs, pki, tmp_path):
+    """The deployment of docs/security.md, its commands as they are written, with this test's certificates
+    and a router on loopback in place of router.example.com: access rules, router, the suppliers, a watcher
+    and the coordinator; then the budgeted supplier, whose refusal's advice (eps0 = 0.5) makes the run go."""
+    from ..bus.conftest import free_port, wait_port
+
+    port = free_port()
+    files = {"ca.pem": pki.ca.ca, "acl.json5": tmp_path / "acl.json5"}
+    for cn in ("router", "A", "B", "coordinator", "ops"):
+        files[f"{cn}.pem"], files[f"{cn}.key"] = pki[cn].cert, pki[cn].key
+
+    def as_run(command: str, *more: str) -> list[str]:
+        words = [str(files.get(w, w)) for w in shlex.split(command)[1:]]
+        words = [w.replace("tls/0.0.0.0:7447", f"tls/127.0.0.1:{port}")
+                 .replace("tls/router.example.com:7447", f"tls/127.0.0.1:{port}") for w in words]
+        return [*words, *more]
+
+    acl, router, serve_a, coordinate, watch, serve_budget = _commands()
+    assert cosim(*as_run(acl)).returncode == 0
+    procs.start(as_run(router), "router")
+    wait_port(port)
+    serve_b = serve_a.replace("paper_a.py:SubsystemA --name A", "paper_b.py:SubsystemB --name B").replace(
+        "A.pem --tls-key A.key", "B.pem --tls-key B.key")
+    procs.start(as_run(serve_a), "A")
+    procs.start(as_run(serve_b), "B")
+    watcher = procs.start(as_run(watch, "--timeout", "60"), "watch")
+    short = ("--no-plots", "--set", "run.t_end=3")
+    done = cosim(*as_run(coordinate, "--out", str(tmp_path / "run"), *short))
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert watcher.wait(30) == 0 and "[completed] step 30/30" in procs.log("watch")
+
+    # the budgeted supplier of the guide, with B served again for the new coordination
+    procs.start(as_run(serve_budget), "A-budget")
+    procs.start(as_run(serve_b), "B-again")
+    refused = cosim(*as_run(coordinate, "--out", str(tmp_path / "far"), *short))
+    assert refused.returncode == 2 and "lower coordinator.eps0 to 0.5" in refused.stderr, refused.stderr
+    advised = cosim(*as_run(coordinate, "--out", str(tmp_path / "near"), *short, "--set", "coordinator.eps0=0.5"))
+    assert advised.returncode == 0, advised.stdout + advised.stderr
+    assert "subsystem A: exact z-queries, no windows" in advised.stdout
