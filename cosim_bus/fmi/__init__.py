@@ -72,9 +72,10 @@ def fmu_class(path: Path, md: ModelDescription, names: list[str] | None = None) 
         class BoundFMU(FMU):
             def __init__(self, integrator: str = "euler", substeps: int = 1,
                          start: Mapping[str, float | int | bool] | None = None, events: str = "refuse",
-                         orders: Mapping[str, int] | None = None, rtol: float = 1e-6) -> None:
+                         orders: Mapping[str, int] | None = None, rtol: float = 1e-6,
+                         atol: float | None = None) -> None:
                 super().__init__(fmu=str(path), integrator=integrator, substeps=substeps, start=start,
-                                 events=events, orders=orders, rtol=rtol)
+                                 events=events, orders=orders, rtol=rtol, atol=atol)
 
             if directional:
                 top_jacobian = FMU._directional_jacobian

@@ -120,13 +120,14 @@ class FMU(Subsystem):
     orders
         ``{output: q}`` for outputs that depend on no input (sources): how many time derivatives of theirs
         to expose (default 0: the value only).
-    rtol
-        CVode's relative tolerance; its absolute tolerance is rtol times each state's nominal value.
+    rtol, atol
+        CVode's relative and absolute tolerances; without ``atol``, the absolute tolerance of each state is
+        rtol times its nominal value (as FMPy sets it).
     """
 
     def __init__(self, fmu: str = "", integrator: str = "euler", substeps: int = 1,
                  start: Mapping[str, float | int | bool] | None = None, events: str = "refuse",
-                 orders: Mapping[str, int] | None = None, rtol: float = 1e-6) -> None:
+                 orders: Mapping[str, int] | None = None, rtol: float = 1e-6, atol: float | None = None) -> None:
         if not fmu:
             raise ValueError('fmu: give the path of a Model Exchange FMU (parameters = { fmu = "part.fmu" })')
         path = self._path = Path(fmu)
@@ -138,6 +139,9 @@ class FMU(Subsystem):
         if isinstance(rtol, bool) or not isinstance(rtol, int | float) or not 1e-14 <= rtol <= 0.1:
             raise ValueError(f"rtol must be a number from 1e-14 to 0.1, got {rtol!r}")
         self._rtol = float(rtol)
+        if atol is not None and (isinstance(atol, bool) or not isinstance(atol, int | float) or not 0 < atol <= 1):
+            raise ValueError(f"atol must be a number above 0 and at most 1 (or left out), got {atol!r}")
+        self._atol = None if atol is None else float(atol)
         self._solver: Any = None
         if not (isinstance(substeps, int) and not isinstance(substeps, bool) and substeps >= 1):
             raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
@@ -399,6 +403,11 @@ class FMU(Subsystem):
                                        get_nominals=inst.get_nominals, set_time=self._cvode_time, input=None,
                                        startTime=t0, relativeTolerance=self._rtol, maxNumSteps=100000)
         self._solver.reset(t0)
+        if self._atol is not None:  # reset set rtol times the nominals; the tolerance the parameters ask for
+            from fmpy.sundials.cvode import CVodeSVtolerances
+
+            self._solver.npabstol[:] = self._atol
+            CVodeSVtolerances(self._solver.cvode_mem, self._rtol, self._solver.abstol)
         try:
             self._solver.step(t0, t0 + h)
         except RuntimeError as exc:

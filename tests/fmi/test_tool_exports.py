@@ -247,6 +247,16 @@ def test_cvode_integrates_a_stiff_export_where_fixed_steps_blow_up(fmus):
     assert cv.derivatives() == after
     with pytest.raises(ValueError, match=r"rtol must be a number from 1e-14 to 0\.1"):
         FMU(fmu=str(fmus["oscillator"]), integrator="cvode", rtol=0.5)
+    # atol replaces rtol times the nominal values as the absolute tolerance: a loose one shows
+    errors = {}
+    for atol in (None, 1e-12, 1e-3):
+        sub = FMU(fmu=str(fmus["oscillator"]), integrator="cvode", rtol=1e-5, atol=atol, start=stiff)
+        worst = 0.0
+        for k in range(20):
+            sub.step(0.1 * k, 0.1, Inputs({"F": 100.0}))
+            worst = max(worst, abs(sub.derivatives()["x"][0] - stiff_exact(0.1 * (k + 1))))
+        errors[atol] = worst
+    assert errors[1e-12] < errors[None] < 1e-4 < errors[1e-3], errors
 
 
 @pytest.mark.parametrize("name", ["oscillator_cs", "oscillator3_cs"])
