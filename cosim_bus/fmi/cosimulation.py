@@ -116,7 +116,9 @@ class CoSimulationFMU(Subsystem):
             except (RuntimeError, ValueError):
                 raise
             except Exception as exc:
-                raise inst.failure(exc, f"the start value {value!r} of {var.name!r} was refused") from None
+                # a parameter the FMU refuses: a bad parameter (ValueError), not a failure of the run
+                refused = inst.failure(exc, f"the start value {value!r} of {var.name!r} was refused")
+                raise ValueError(str(refused)) from None
         inst.enter_initialization(0.0, md.tolerance)
         inst.exit_initialization()  # FMI 3.0 without event mode: in step mode now
         fast = ("Real", "Float64")  # through the Float64 calls; the others as typed values

@@ -227,7 +227,9 @@ class FMU(Subsystem):
             try:
                 inst.set_values([var], [value])
             except Exception as exc:
-                raise inst.failure(exc, f"the start value {value!r} of {var.name!r} was refused") from None
+                # a parameter the FMU refuses: a bad parameter (ValueError), not a failure of the run
+                refused = inst.failure(exc, f"the start value {value!r} of {var.name!r} was refused")
+                raise ValueError(str(refused)) from None
         inst.enter_initialization(0.0, md.tolerance)
         inst.exit_initialization()
         self._disc_vals = inst.get_values(self._disc)
