@@ -23,6 +23,8 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
+from cosim_bus.errors import ProtocolError
+from cosim_bus.protocol import decode
 from cosim_bus.runtime.local import memory_coordinator
 from cosim_bus.runtime.results import read_results
 from cosim_bus.transport.zenoh_bus import BusOptions, open_session
@@ -108,6 +110,14 @@ def _states(tmp_path: Path) -> tuple[dict[str, np.ndarray], np.ndarray]:
     return {n: np.array(v) for n, v in states.items()}, np.array(read_results(tmp_path / "memory" / "results.csv")[1])
 
 
+def _kind(payload: bytes) -> str | None:
+    """The kind of a published protocol message (None: not one)."""
+    try:
+        return str(decode(payload).kind)
+    except ProtocolError:
+        return None
+
+
 def _on_wire(value: float) -> bytes:
     return b"\xcb" + struct.pack(">d", value)  # a msgpack float64
 
@@ -138,7 +148,7 @@ def test_no_private_state_crosses_the_bus(procs: Processes, tmp_path):
     states, memory = _states(tmp_path)
     np.testing.assert_array_equal(np.array(read_results(tmp_path / "bus" / "results.csv")[1]), memory)
     texts = b"\n".join(published)
-    assert any(b'"rows"' in p for p in published)  # the observer saw the coordinator's rows
+    assert any(_kind(p) == "run_rows" for p in published)  # the observer saw the coordinator's rows
     for name, x in states.items():
         assert x.shape == (100, 3)
         # disclosed by design: y = x1 and y' = x2 of every step, in the step replies
