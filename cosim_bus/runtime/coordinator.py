@@ -31,7 +31,7 @@ from ..errors import (
     SingularJacobianError,
     SubsystemError,
 )
-from ..numerics import fd_steps, multirate_update, multirate_update_scalar
+from ..numerics import fd_steps
 from ..numerics.control import DriftRow, StepRecord, diagnose, drift_advice, drifting, growing
 from ..protocol import (
     DescribeReply,
@@ -51,6 +51,7 @@ from .exchange import Exchange, FaultPolicy
 from .junctions import expand_junctions
 from .plan import Plan, SubsystemPlan, compile_plan
 from .results import ResultsWriter, RunSummary, write_summary
+from .zforms import make_form
 from .zquery import Windows, absorb, box_problems, check_finite, stencil
 
 __all__ = ["Coordinator", "FaultPolicy", "Monitor", "new_run_id"]
@@ -422,7 +423,7 @@ class _Loop:
                            {n: d.capabilities for n, d in co.descriptions.items()})
         self.windowed_names = self.win.names
         self.early_names = {sp.name for sp in self.queried if not np.any(sp.Gy) and sp.name not in self.win.names}
-        self.scalar = self.win.scalar  # the fast loop on Python floats
+        self.form = make_form(self)  # how the fast loop gets y^(q): exact, window, or window on floats
         self.moved: FloatArray | None = None  # the largest |z_(k+1) - start| over the passes of this step
         self.last_res: Any = None
         self.last_saturated = False
@@ -499,19 +500,6 @@ class _Loop:
                 self.win.take(sp, rep.window, z, w, self.state, fixed_y=y)  # y is known by now
         return dTdz
 
-    def _values_at(self, z: FloatArray, jacobian: bool, y: FloatArray) -> FloatArray | None:
-        """T (and dT/dz) at z: from windows where z lies inside them, one exact round trip for the rest."""
-        dTdz = np.zeros((len(self.T), len(z))) if jacobian else None
-        exact = [sp for sp in self.queried if not self.win.evaluate(sp, z, self.T, dTdz, y)]
-        if exact:
-            if self.win.windows:
-                self.win.fallbacks += 1
-            got = self._query(z, jacobian, y, exact, rewindow=True)
-            if dTdz is not None and got is not None:
-                for sp in exact:
-                    dTdz[sp.out_slice] = got[sp.out_slice]
-        return dTdz
-
     # phases -----------------------------------------------------------------------------------------
     def initial(self, z: FloatArray) -> list[float]:
         """Row of t = 0: s and g at (x_0, z_0)."""
@@ -570,9 +558,7 @@ class _Loop:
         """Collect the replies of step k, then point B: n fast iterations from the pass's start (z_k when
         held). Returns z_{k+1} and the remnant."""
         plan = self.plan
-        h, w = sent.h, sent.w
         z = sent.start
-        windowed, early = self.windowed_names, self.early_names
         replies = self.exchange("step", sent.requests, k, sent=sent.handle)
         if sent.kept:
             replies = {**sent.kept, **replies}
@@ -589,50 +575,8 @@ class _Loop:
             if not all(map(math.isfinite, flat)):
                 check_finite(np.asarray(flat, dtype=float), sp, "outputs and their derivatives", k)
             self.d[sp.d_slice] = flat
-        # B: s and J at (x_{k+1}, z_k), then n fast iterations
-        # those not answered at z_k by the step reply (no window, or one that did not fit) are queried exactly
-        later = [sp for sp in self.queried if sp.name not in early and not (
-            sp.name in windowed and self.win.take(sp, replies[sp.name].window, z, w, k, sent.yc, sent.wy))]
-        y_links = self._outputs()
-        if self.scalar and not later:
-            return self._step_scalar(k, z, y_links)
-        dTdz = np.zeros((len(self.T), len(z)))
-        late_names = {sp.name for sp in later}
-        for sp in self.queried:
-            if sp.name in early:
-                rep = replies[sp.name]
-                self._absorb(sp, rep.top, rep.jacobian, True, h, dTdz, k)
-            elif sp.name not in late_names and not self.win.evaluate(sp, z, self.T, dTdz, y_links):
-                late_names.add(sp.name)  # the linked outputs came out beyond the window's reach along them
-                later.append(sp)
-        if later:
-            if windowed:
-                self.win.fallbacks += 1
-            late = self._query(z, True, y_links, later, rewindow=True)
-            assert late is not None
-            for sp in later:
-                dTdz[sp.out_slice] = late[sp.out_slice]
-        s_free = self.maps.s_free(self.d)
-        St, Sz = self.maps.St, self.maps.Sz
-        s = s_free + St @ self.T + Sz @ z
-        if not np.all(np.isfinite(s)) or float(np.max(np.abs(s))) > self.s_limit:
-            who, share = self._largest_share_of_s()
-            raise DivergenceError(f"|s| = {float(np.max(np.abs(s))):.3g} at z_k exceeds the bound "
-                                  f"{self.s_limit:g}; the largest share comes from subsystem {who} "
-                                  f"({share:.3g})", step=k, subsystem=who)
-        J = self.maps.jacobian(dTdz)
-
-        self.last_dTdz = dTdz
-
-        def oracle(zeta: FloatArray, jacobian: bool) -> tuple[FloatArray, FloatArray | None]:
-            d = self._values_at(zeta, jacobian, y_links)
-            if d is not None:
-                self.last_dTdz = d
-            return s_free + St @ self.T + Sz @ zeta, (self.maps.jacobian(d) if d is not None else None)
-
-        res = self._fast_loop(k, lambda: multirate_update(z, s, J, oracle, self.n, self.eps0, self.s_limit),
-                              lambda: self.last_dTdz if self.last_dTdz is not None else dTdz)
-        return self._finish(k, z, res)
+        # B: s and J at (x_{k+1}, z_k), then n fast iterations, as the run's z-query form gets y^(q)
+        return self.form.point_b(k, z, sent, replies)
 
     def _fast_loop(self, k: int, run: Callable[[], Any], dTdz: Callable[[], FloatArray]) -> Any:
         """Run the fast loop of step k, turning its numerical failures into errors that name the step and,
@@ -655,46 +599,6 @@ class _Loop:
         except NumericalError as exc:
             exc.step = k
             raise
-
-    def _step_scalar(self, k: int, z: FloatArray, y_links: FloatArray) -> tuple[FloatArray, float]:
-        """Point B for one boundary variable with every window in hand: the fast loop on floats."""
-        s_free = float(self.maps.s_free(self.d)[0])
-        z0 = float(z[0])
-        win = self.win
-        at_zk = win.scalar_s(z0, s_free)
-        assert at_zk is not None  # z_k is the center of every window just taken
-        s, J = at_zk
-        win.scalar_grad = win.scalar_last
-        if not math.isfinite(s) or abs(s) > self.s_limit:
-            win.commit_scalar(self.T)
-            who, share = self._largest_share_of_s()
-            raise DivergenceError(f"|s| = {abs(s):.3g} at z_k exceeds the bound {self.s_limit:g}; the largest "
-                                  f"share comes from subsystem {who} ({share:.3g})", step=k, subsystem=who)
-        free = np.array([s_free])
-        St, Sz = self.maps.St, self.maps.Sz
-
-        def oracle(zeta: float, jacobian: bool) -> tuple[float, float | None]:
-            got = win.scalar_s(zeta, s_free)
-            if got is not None:
-                if jacobian:
-                    win.scalar_grad = win.scalar_last
-                return got
-            # outside a window: one exact round trip (with new windows), as the array form does; it sets T
-            win.scalar_last = []
-            zv = np.array([zeta])
-            d = self._values_at(zv, jacobian, y_links)
-            if d is not None:
-                win.scalar_grad = [(sp.out_slice, [], d[sp.out_slice, 0].tolist()) for sp in self.queried]
-            value = float((free + St @ self.T + Sz @ zv)[0])
-            return value, (float(self.maps.jacobian(d)[0, 0]) if d is not None else None)
-
-        def run() -> Any:
-            try:
-                return multirate_update_scalar(z0, s, J, oracle, self.n, self.eps0, self.s_limit)
-            finally:
-                win.commit_scalar(self.T)  # T at the last trial z, also for the messages of a failure
-
-        return self._finish(k, z, self._fast_loop(k, run, lambda: win.scalar_dTdz(len(self.T))))
 
     def _finish(self, k: int, z: FloatArray, res: Any) -> tuple[FloatArray, float]:
         """After the fast loop of a pass: the new s, g and y."""
