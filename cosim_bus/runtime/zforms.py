@@ -20,22 +20,59 @@ and its name in :func:`make_form` and the configuration.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any
+from collections.abc import Callable
+from typing import Any, Protocol
 
 import numpy as np
+from numpy.typing import NDArray
 
 from ..errors import DivergenceError
-from ..numerics import multirate_update, multirate_update_scalar
+from ..numerics import ConstraintMaps, multirate_update, multirate_update_scalar
 from .plan import SubsystemPlan
+from .zquery import Windows
 
-if TYPE_CHECKING:
-    from numpy.typing import NDArray
+FloatArray = NDArray[np.float64]
 
-    from .coordinator import _Loop, _Sent
+__all__ = ["ZQueryForm", "ExactForm", "WindowForm", "ScalarWindowForm", "make_form", "StepLoop", "SentPass"]
 
-    FloatArray = NDArray[np.float64]
 
-__all__ = ["ZQueryForm", "ExactForm", "WindowForm", "ScalarWindowForm", "make_form"]
+class SentPass(Protocol):
+    """What a form reads of a pass's step requests as sent."""
+
+    h: FloatArray  # the finite-difference steps at the fast loop's start
+    w: FloatArray  # the window half-widths there
+    yc: FloatArray  # the outputs the windows of linked subsystems are centered on
+    wy: FloatArray  # the windows' half-widths along them
+
+
+class StepLoop(Protocol):
+    """What a form uses of the step loop (``runtime/coordinator.py``'s ``_Loop``), which owns the state."""
+
+    queried: list[SubsystemPlan]
+    early_names: set[str]
+    windowed_names: set[str]
+    win: Windows
+    maps: ConstraintMaps
+    T: FloatArray
+    d: FloatArray
+    n: int
+    eps0: float
+    s_limit: float
+    last_dTdz: FloatArray | None
+
+    def _outputs(self) -> FloatArray: ...
+
+    def _query(self, z: FloatArray, jacobian: bool, y: FloatArray, only: list[SubsystemPlan] | None = None,
+               rewindow: bool = False) -> FloatArray | None: ...
+
+    def _absorb(self, sp: SubsystemPlan, top: list[list[float]], jac: list[list[list[float]]], jacobian: bool,
+                h: FloatArray, dTdz: FloatArray | None, step: int) -> None: ...
+
+    def _largest_share_of_s(self) -> tuple[str, float]: ...
+
+    def _fast_loop(self, k: int, run: Callable[[], Any], dTdz: Callable[[], FloatArray]) -> Any: ...
+
+    def _finish(self, k: int, z: FloatArray, res: Any) -> tuple[FloatArray, float]: ...
 
 
 class ZQueryForm:
@@ -43,11 +80,11 @@ class ZQueryForm:
 
     name = ""
 
-    def __init__(self, loop: _Loop) -> None:
+    def __init__(self, loop: StepLoop) -> None:
         self.loop = loop
 
     # -- what the step replies answered ----------------------------------------------------------------
-    def not_answered(self, k: int, z: FloatArray, sent: _Sent, replies: dict[str, Any]) -> list[SubsystemPlan]:
+    def not_answered(self, k: int, z: FloatArray, sent: SentPass, replies: dict[str, Any]) -> list[SubsystemPlan]:
         """The queried subsystems whose y^(q) at the loop's start the step replies did not give."""
         early = self.loop.early_names
         return [sp for sp in self.loop.queried if sp.name not in early]
@@ -68,12 +105,12 @@ class ZQueryForm:
         return dTdz
 
     # -- point B ---------------------------------------------------------------------------------------
-    def point_b(self, k: int, z: FloatArray, sent: _Sent, replies: dict[str, Any]) -> tuple[FloatArray, float]:
+    def point_b(self, k: int, z: FloatArray, sent: SentPass, replies: dict[str, Any]) -> tuple[FloatArray, float]:
         """The fast iterations of step k from the pass's start ``z``, the step replies in hand."""
         later = self.not_answered(k, z, sent, replies)
         return self.array_loop(k, z, sent, replies, later, self.loop._outputs())
 
-    def array_loop(self, k: int, z: FloatArray, sent: _Sent, replies: dict[str, Any], later: list[SubsystemPlan],
+    def array_loop(self, k: int, z: FloatArray, sent: SentPass, replies: dict[str, Any], later: list[SubsystemPlan],
                    y_links: FloatArray) -> tuple[FloatArray, float]:
         """s and J at (x_(k+1), z) from the step replies (and windows, and exact queries for ``later``), then
         the n fast iterations on arrays."""
@@ -129,7 +166,7 @@ class WindowForm(ZQueryForm):
 
     name = "window"
 
-    def not_answered(self, k: int, z: FloatArray, sent: _Sent, replies: dict[str, Any]) -> list[SubsystemPlan]:
+    def not_answered(self, k: int, z: FloatArray, sent: SentPass, replies: dict[str, Any]) -> list[SubsystemPlan]:
         loop = self.loop
         early, windowed, win = loop.early_names, loop.windowed_names, loop.win
         # those not answered at z_k by the step reply (no window, or one that did not fit) are queried exactly
@@ -160,7 +197,7 @@ class ScalarWindowForm(WindowForm):
 
     name = "window (scalar)"
 
-    def point_b(self, k: int, z: FloatArray, sent: _Sent, replies: dict[str, Any]) -> tuple[FloatArray, float]:
+    def point_b(self, k: int, z: FloatArray, sent: SentPass, replies: dict[str, Any]) -> tuple[FloatArray, float]:
         later = self.not_answered(k, z, sent, replies)
         y_links = self.loop._outputs()
         if later:
@@ -209,7 +246,7 @@ class ScalarWindowForm(WindowForm):
         return loop._finish(k, z, loop._fast_loop(k, run, lambda: win.scalar_dTdz(len(loop.T))))
 
 
-def make_form(loop: _Loop) -> ZQueryForm:
+def make_form(loop: StepLoop) -> ZQueryForm:
     """The form of a run, from its windows (``zquery = "exact"`` gives none)."""
     if loop.win.scalar:
         return ScalarWindowForm(loop)
