@@ -39,13 +39,14 @@ from pathlib import Path, PurePosixPath
 from typing import Any
 
 from .errors import ConfigError
+from .protocol.messages import NAME_RE
 
 __all__ = ["expand_ssp", "SSP_CACHE"]
 
 #: Where the FMUs of SSP archives are extracted, one folder per archive content.
 SSP_CACHE = Path(tempfile.gettempdir()) / "cosim-ssp"
 
-_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_-]{0,63}")
+_NAME = re.compile(NAME_RE)
 _MAX_COMPONENTS = 1024
 
 

@@ -31,6 +31,7 @@ from pathlib import Path
 
 from ..subsystem import Subsystem
 from .archive import binary_name, check_fmu, platform_folder
+from .cosimulation import CoSimulationFMU, bound_class
 from .model import ModelDescription, Variable, read_model_description
 from .model_exchange import FMU
 from .report import inspect_fmu
@@ -46,14 +47,6 @@ def needs_fmpy() -> str | None:
     except ImportError:
         return "FMUs need FMPy, which is not installed: pip install 'cosim-bus[fmi]' (or pip install fmpy)"
     return None
-
-
-def __getattr__(name: str) -> object:
-    if name == "CoSimulationFMU":
-        from .cosimulation import CoSimulationFMU
-
-        return CoSimulationFMU
-    raise AttributeError(name)
 
 
 def fmu_class(path: Path, md: ModelDescription, names: list[str] | None = None) -> type[Subsystem]:
@@ -82,9 +75,7 @@ def fmu_class(path: Path, md: ModelDescription, names: list[str] | None = None) 
 
         cls: type[Subsystem] = BoundFMU
     else:
-        from .cosimulation import bound_class
-
-        cls = bound_class(path)
+        cls = bound_class(path, md)
     cls.__name__ = cls.__qualname__ = f"FMU[{path.name}]"
     cls.__module__ = __name__
     return cls

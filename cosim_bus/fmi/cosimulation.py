@@ -247,11 +247,10 @@ class CoSimulationFMU(Subsystem):
             self._inst.free_state(state)
 
 
-def bound_class(path: Path) -> type[Subsystem]:
-    """:class:`CoSimulationFMU` with ``fmu`` fixed to ``path``, offering checkpoints when the FMU can
-    serialize its state."""
-    md = check_fmu(path)[0]
-    assert md is not None and md.co_simulation is not None
+def bound_class(path: Path, md: ModelDescription) -> type[Subsystem]:
+    """:class:`CoSimulationFMU` with ``fmu`` fixed to ``path`` (of model description ``md``), offering
+    checkpoints when the FMU can serialize its state."""
+    assert md.co_simulation is not None
 
     checkpoints = md.co_simulation.get_set_state and md.co_simulation.serialize
 

@@ -4,12 +4,11 @@ calls as FMI 2.0 names them)."""
 from __future__ import annotations
 
 import ctypes
-import os
 from collections.abc import Sequence
 from functools import partial
 from pathlib import Path
 
-from .instance import Instance, LogBook, RealArray, RefArray, load_failure, refs
+from .instance import Instance, LogBook, RealArray, RefArray, refs
 from .model import ModelDescription, Variable
 
 __all__ = ["Model2", "Slave2"]
@@ -47,24 +46,9 @@ class _Common2(Instance):
         super().__init__(path, md, directory, log)
         from fmpy.fmi2 import FMU2Model, FMU2Slave
 
-        interface = md.model_exchange if self.kind == "ModelExchange" else md.co_simulation
-        assert interface is not None
-        cls = FMU2Model if self.kind == "ModelExchange" else FMU2Slave
-        cwd = os.getcwd()  # FMPy loads the library from its folder and stays there when loading fails
-        try:
-            self.fmu = cls(guid=md.guid, unzipDirectory=str(directory), modelIdentifier=interface.model_identifier,
-                           instanceName=path.stem)
-        except Exception as exc:
-            raise load_failure(path, exc) from None
-        finally:
-            os.chdir(cwd)
+        self.fmu = self._load(FMU2Model if self.kind == "ModelExchange" else FMU2Slave)
         self._callbacks = _callbacks(log)
-        try:
-            self.fmu.instantiate(callbacks=self._callbacks, loggingOn=False)
-        except Exception as exc:
-            lines = log.take()
-            raise ValueError(f"{path.name}: fmi2Instantiate failed" +
-                             (f"; the FMU logged: {' | '.join(lines)}" if lines else f" ({exc})")) from None
+        self._instantiate(lambda: self.fmu.instantiate(callbacks=self._callbacks, loggingOn=False), "fmi2Instantiate")
         c, f = self.fmu.component, self.fmu
         self.c = c
         self.set_reals = partial(f.fmi2SetReal, c)

@@ -4,13 +4,12 @@ calls as FMI 3.0 names them)."""
 from __future__ import annotations
 
 import ctypes
-import os
 from collections.abc import Callable, Sequence
 from functools import partial
 from pathlib import Path
 from typing import Any
 
-from .instance import Instance, LogBook, RealArray, RefArray, load_failure, refs
+from .instance import Instance, LogBook, RealArray, RefArray, refs
 from .model import ModelDescription, Variable
 
 __all__ = ["Model3", "Slave3"]
@@ -30,28 +29,13 @@ class _Common3(Instance):
         super().__init__(path, md, directory, log)
         from fmpy.fmi3 import FMU3Model, FMU3Slave
 
-        interface = md.model_exchange if self.kind == "ModelExchange" else md.co_simulation
-        assert interface is not None
-        cls = FMU3Model if self.kind == "ModelExchange" else FMU3Slave
-        cwd = os.getcwd()  # FMPy loads the library from its folder and stays there when loading fails
-        try:
-            self.fmu = cls(guid=md.guid, unzipDirectory=str(directory), modelIdentifier=interface.model_identifier,
-                           instanceName=path.stem)
-        except Exception as exc:
-            raise load_failure(path, exc) from None
-        finally:
-            os.chdir(cwd)
+        self.fmu = self._load(FMU3Model if self.kind == "ModelExchange" else FMU3Slave)
 
         def log_message(env: object, status: int, category: bytes | None, message: bytes | None) -> None:
             log.line(status, category, message)
 
-        try:
-            self.fmu.instantiate(loggingOn=False, logMessage=log_message)
-        except Exception as exc:
-            lines = log.take()
-            which = "fmi3InstantiateModelExchange" if self.kind == "ModelExchange" else "fmi3InstantiateCoSimulation"
-            raise ValueError(f"{path.name}: {which} failed" +
-                             (f"; the FMU logged: {' | '.join(lines)}" if lines else f" ({exc})")) from None
+        which = "fmi3InstantiateModelExchange" if self.kind == "ModelExchange" else "fmi3InstantiateCoSimulation"
+        self._instantiate(lambda: self.fmu.instantiate(loggingOn=False, logMessage=log_message), which)
         c, f = self.fmu.component, self.fmu
         self.c = c
         set64, get64 = f.fmi3SetFloat64, f.fmi3GetFloat64

@@ -10,6 +10,7 @@ FMU's own log lines (its logger callback), which reach the service's output as t
 from __future__ import annotations
 
 import ctypes
+import os
 import shutil
 import sys
 from collections import deque
@@ -89,9 +90,34 @@ class Instance:
     get_nominals: Callable[[RealArray, int], Any]
     directional: Callable[[RefArray, int, RefArray, int, RealArray, RealArray], Any]
 
+    kind = "ModelExchange"  # or "CoSimulation"
+
     def __init__(self, path: Path, md: ModelDescription, directory: Path, log: LogBook) -> None:
         self.path, self.md, self.directory, self.log = path, md, directory, log
         self.broken = 0  # the worst status a call returned (>= 3: only freeing is allowed)
+
+    def _load(self, cls: Callable[..., Any]) -> Any:
+        """FMPy's wrapper ``cls`` of the FMU's library for this instance's interface (``ValueError`` if the
+        library cannot be loaded)."""
+        interface = self.md.model_exchange if self.kind == "ModelExchange" else self.md.co_simulation
+        assert interface is not None
+        cwd = os.getcwd()  # FMPy loads the library from its folder and stays there when loading fails
+        try:
+            return cls(guid=self.md.guid, unzipDirectory=str(self.directory),
+                       modelIdentifier=interface.model_identifier, instanceName=self.path.stem)
+        except Exception as exc:  # FMPy raises bare Exception and AttributeError here
+            raise load_failure(self.path, exc) from None
+        finally:
+            os.chdir(cwd)
+
+    def _instantiate(self, call: Callable[[], Any], which: str) -> None:
+        """Run FMPy's instantiate ``call``; ``ValueError`` naming ``which`` and the FMU's log if it fails."""
+        try:
+            call()
+        except Exception as exc:
+            lines = self.log.take()
+            raise ValueError(f"{self.path.name}: {which} failed" +
+                             (f"; the FMU logged: {' | '.join(lines)}" if lines else f" ({exc})")) from None
 
     # -- typed values, set and read by variable (start values, discrete inputs, Integer/Boolean ports) --------
     def set_values(self, variables: Sequence[Variable], values: Sequence[float | int | bool]) -> None:

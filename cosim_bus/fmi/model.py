@@ -29,6 +29,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+from ..protocol.messages import PORT_NAME_RE
+
 __all__ = ["Variable", "Level", "Chain", "Interface", "ModelDescription", "read_model_description",
            "MAX_FLOW_LEVELS", "port_name_problem"]
 
@@ -42,9 +44,8 @@ _KINDS = {"Real": "Real", "Float64": "Real", "Float32": "Real", "Integer": "Inte
           "Int64": "Integer", "UInt64": "Integer", "Boolean": "Boolean", "Enumeration": "Enumeration",
           "String": "String", "Binary": "Binary", "Clock": "Clock"}
 
-#: A port name as it appears in system files, on the wire and in results: what modelling tools write
-#: (``outputs[1]``, ``heater.port.T``, ``der(x)``), without spaces, double quotes or commas.
-PORT_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_.\[\]()':-]{0,127}")
+#: A port name as it appears in system files, on the wire and in results (the protocol's ``PortName``).
+PORT_NAME = re.compile(PORT_NAME_RE)
 
 
 def port_name_problem(name: str) -> str | None:

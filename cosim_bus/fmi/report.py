@@ -5,13 +5,15 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+from ..protocol.messages import NAME_RE
 from ..subsystem import derivative_name
 from .archive import binary_name, check_fmu
+from .cosimulation import output_orders
 from .model import Chain, ModelDescription, Variable
 
 __all__ = ["inspect_fmu", "subsystem_name"]
 
-_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_-]{0,63}")
+_NAME = re.compile(NAME_RE)
 
 
 def subsystem_name(text: str) -> str:
@@ -84,8 +86,6 @@ def inspect_fmu(path: Path, name: str | None = None) -> tuple[str, list[str]]:
             lines.append(f"    {y.name}  {y.kind}: order 0, held over the step")
             continue
         if not me:
-            from .cosimulation import output_orders
-
             q, how = output_orders(md)[y.name]
             orders[y.name] = q
             lines.append(f"    {y.name}  order {q} (Co-Simulation: " + (

@@ -54,9 +54,12 @@ __all__ = [
 ]
 
 RunId = Annotated[str, Field(pattern=r"^[A-Za-z0-9_-]{1,64}$")]
-Name = Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_-]{0,63}$")]
-#: A port's name: also what modelling tools write (``heater.port.T``, ``outputs[1]``, ``der(x)``).
-PortName = Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_.\[\]()':-]{0,127}$")]
+#: A subsystem's (or a run's table entry's) name, and a port's: also what modelling tools write
+#: (``heater.port.T``, ``outputs[1]``, ``der(x)``), without spaces, double quotes or commas.
+NAME_RE = r"[A-Za-z_][A-Za-z0-9_-]{0,63}"
+PORT_NAME_RE = r"[A-Za-z_][A-Za-z0-9_.\[\]()':-]{0,127}"
+Name = Annotated[str, Field(pattern=f"^{NAME_RE}$")]
+PortName = Annotated[str, Field(pattern=f"^{PORT_NAME_RE}$")]
 Vector = list[float]
 Matrix = list[list[float]]
 #: Limits that keep one message from exhausting a service (points per query, values per vector).

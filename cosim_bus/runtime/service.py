@@ -141,6 +141,7 @@ class SubsystemService:
         self.refused_windows = 0  # window fits given up because the model refused a sample point
         # checkpoints after every step, on this machine only, when the class can save and restore its state
         self.can_repeat = factory.offers_checkpoints()  # save_state and restore_state: a step can be repeated
+        self.has_jacobian = factory.offers_jacobian()  # read once, as can_repeat
         self.state_dir = state_dir if state_dir is not None and self.can_repeat else None
         if self.state_dir is not None:
             self.state_dir.mkdir(parents=True, exist_ok=True)
@@ -292,13 +293,8 @@ class SubsystemService:
                 sub.restore_state(self._before[1])  # a failed pass leaves the state of the last completed step
             raise
         self._state += 1
-        self._anchor[self._state] = [float(v) for v in req.inputs]
-        kept = self._state - 4
-        for old in [k for k in self._used if k[0] == self._run_id and k[1] < kept]:
-            del self._used[old]
-        for gone in [k for k in self._anchor if k < kept]:
-            del self._anchor[gone]
-        self._kept_from[self._run_id] = max(self._kept_from.get(self._run_id, 0), kept)
+        if self.budget.max_queries_per_step is not None or self.budget.max_window is not None:
+            self._budget_moved_on(req)
         # The state has moved on: whatever happens now is the answer to this step, also for a retry.
         try:
             top, jac = self._evaluate(sub, points, req.jacobian)
@@ -387,7 +383,7 @@ class SubsystemService:
                     raise _Refused("budget", f"the window reaches {half:.6g} from its center on input {name!r}; "
                                              f"{self.name} answers windows of half-width at most {widest:g} "
                                              "(its supplier's --max-window): make the coordinator's n * eps0 "
-                                             f"at most {widest:g}, or set coordinator.zquery = \"exact\"")
+                                             f"at most {widest:g}")
         if widest is not None:
             self._near(state, points, window, widest, anchor)
         samples = window.max_samples if window is not None else 0
@@ -396,7 +392,7 @@ class SubsystemService:
         key = (self._run_id, state)
         kept_from = self._kept_from.get(self._run_id, 0)
         used = self._used.get(key, 0 if state >= kept_from else cap)
-        per_point = 1 + (len(self._inputs) if jacobian and self.factory.offers_jacobian() else 0)
+        per_point = 1 + (len(self._inputs) if jacobian and self.has_jacobian else 0)
         asked_count = len(points) * per_point
         least = 2 ** len(window.axes) if window is not None else 0  # the smallest grid of a window fit
         if used + asked_count + least > cap:
@@ -416,6 +412,18 @@ class SubsystemService:
                                      "Lower coordinator.n or ask the supplier for a larger budget")
         self._used[key] = used + asked_count
         return min(samples, cap - used - asked_count)
+
+    def _budget_moved_on(self, req: StepRequest) -> None:
+        """The budget's bookkeeping after a step: where the new state's trial inputs may lie, and the counts
+        that are no longer kept (their states count as used up)."""
+        if self.budget.max_window is not None:
+            self._anchor[self._state] = [float(v) for v in req.inputs]
+        kept = self._state - 4
+        for old in [k for k in self._used if k[0] == self._run_id and k[1] < kept]:
+            del self._used[old]
+        for gone in [k for k in self._anchor if k < kept]:
+            del self._anchor[gone]
+        self._kept_from[self._run_id] = max(self._kept_from.get(self._run_id, 0), kept)
 
     def _near(self, state: int, points: list[dict[str, float]], window: WindowSpec | None, widest: float,
               anchor: list[float] | None) -> None:
@@ -495,7 +503,7 @@ class SubsystemService:
             got = sub.top(u)
             top.append([float(_lookup(got, name, "top()")) for name in self._outputs])
         jac: list[list[list[float]]] = []
-        if jacobian and self.factory.offers_jacobian():
+        if jacobian and self.has_jacobian:
             for u in points:
                 got_j = sub.top_jacobian(u)
                 # an input missing from an output's row means the derivative is zero

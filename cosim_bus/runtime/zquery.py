@@ -105,15 +105,11 @@ def check_finite(values: FloatArray, sp: SubsystemPlan, what: str, step: int) ->
 
 
 def beyond_budget(sp: SubsystemPlan, reach: float, caps: Capabilities | None, linked: int = 0) -> str:
-    """Why the extraction budget a subsystem announced cannot hold its windows ("" if it can): a window
-    reaches ``reach`` = n * eps0 along each boundary variable, and its fit takes (START_DEGREE + 1)^p
-    samples at least."""
+    """Why the extraction budget a subsystem announced cannot hold its windows ("" if it can): a window's fit
+    takes (START_DEGREE + 1)^p samples at least. (A window wider than the supplier's --max-window cannot
+    arise: :func:`box_problems` refuses before step 0 a fast loop that reaches beyond it.)"""
     if caps is None:
         return ""
-    widest = float(np.max(np.sum(np.abs(sp.Gz[:, list(sp.fd_columns)]), axis=1) * reach)) if sp.fd_columns else 0.0
-    if caps.max_window is not None and widest > caps.max_window * (1 + 1e-12):
-        return (f"its windows would reach {widest:.6g} from their center (n * eps0 = {reach:g}), and it answers "
-                f"windows of half-width {caps.max_window:g} at most")
     need = (chebyshev.START_DEGREE + 1) ** (len(sp.fd_columns) + linked)
     if caps.max_queries_per_step is not None and caps.max_queries_per_step < need:
         return (f"a window takes {need} samples or more, and it answers {caps.max_queries_per_step} z-queries per "

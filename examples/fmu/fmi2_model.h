@@ -15,6 +15,8 @@
  *   FMU_STATE       fmi2GetFMUstate, fmi2SetFMUstate, fmi2FreeFMUstate and their serialization work (otherwise
  *                   they return fmi2Error): an FMU state is a copy of the variables, time and mode
  *   SET_RULE        the model defines refuse_set (below): which variables may be set in which mode
+ *   WRITE_NO_EVENT_INFO  fmi2NewDiscreteStates writes no field of eventInfo (an FMU that leaves them as they
+ *                   are; the standard's callers hand in a zeroed structure)
  *   KEEP_NEXT_EVENT_TIME  fmi2NewDiscreteStates leaves eventInfo->nextEventTime as the caller left it when
  *                   it defines no next event time (the standard allows it: the value is then not to be read)
  * and, after it, the functions declared below: the equations (derivatives and other computed variables
@@ -290,7 +292,9 @@ fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
 /* -- Model Exchange ----------------------------------------------------------------------------------- */
 
 fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *info) {
-#ifdef KEEP_NEXT_EVENT_TIME
+#if defined(WRITE_NO_EVENT_INFO)
+    (void)info; /* every field as the caller left it: a caller must hand in a zeroed structure each time */
+#elif defined(KEEP_NEXT_EVENT_TIME)
     info->newDiscreteStatesNeeded = fmi2False;
     info->terminateSimulation = fmi2False;
     info->nominalsOfContinuousStatesChanged = fmi2False;

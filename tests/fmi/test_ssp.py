@@ -4,8 +4,6 @@ system file for the boundary variable and the constraint gives the same results 
 
 from __future__ import annotations
 
-import subprocess
-import sys
 import zipfile
 from pathlib import Path
 
@@ -17,11 +15,10 @@ pytest.importorskip("fmpy")
 from cosim_bus.errors import ConfigError
 from cosim_bus.runtime.results import read_results
 
-from ..conftest import load_script
+from ..bus.conftest import cosim
 from .test_tool_exports import SYSTEM
 
 ROOT = Path(__file__).resolve().parents[2]
-build = load_script(ROOT / "examples" / "fmu" / "build.py", "fmu_ssp_build")
 
 SSD = """<?xml version="1.0" encoding="UTF-8"?>
 <ssd:SystemStructureDescription xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon"
@@ -109,11 +106,8 @@ outputs = { "mass.x" = 1.0, "reference.y" = -1.0 }
 
 
 @pytest.fixture(scope="module")
-def fmus(tmp_path_factory) -> dict[str, Path]:
-    if build.compiler() is None:
-        pytest.skip("no C compiler to build the example FMUs")
-    out = tmp_path_factory.mktemp("fmus")
-    return {name: build.build(ROOT / "examples" / "fmu" / name, out) for name in ("oscillator", "sine_source", "ports")}
+def fmus(tool_fmus) -> dict[str, Path]:
+    return {name: tool_fmus[name] for name in ("oscillator", "sine_source", "ports")}
 
 
 def archive(path: Path, fmus: dict[str, Path], ssd: str = SSD) -> Path:
@@ -122,11 +116,6 @@ def archive(path: Path, fmus: dict[str, Path], ssd: str = SSD) -> Path:
         for fmu in fmus.values():
             z.write(fmu, f"resources/{fmu.name}")
     return path
-
-
-def cosim(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "cosim_bus.cli", *args], cwd=ROOT, capture_output=True, text=True,
-                          timeout=180, stdin=subprocess.DEVNULL)
 
 
 def test_an_ssp_with_a_small_system_file_runs_as_the_plain_system_file(fmus, tmp_path):

@@ -7,8 +7,6 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -20,24 +18,16 @@ from cosim_bus import Inputs  # noqa: E402
 from cosim_bus.fmi import FMU  # noqa: E402
 from cosim_bus.runtime.results import read_results  # noqa: E402
 
+from ..bus.conftest import cosim  # noqa: E402
 from ..conftest import load_script  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 build = load_script(ROOT / "examples" / "fmu" / "build.py", "fmu_tool_exports_build")
 
 
-@pytest.fixture(scope="module")
-def fmus(tmp_path_factory) -> dict[str, Path]:
-    if build.compiler() is None:
-        pytest.skip("no C compiler to build the example FMUs")
-    out = tmp_path_factory.mktemp("fmus")
-    names = ("oscillator", "sine_source", "ports", "oscillator_cs", "oscillator3_cs", "paper_a3")
-    return {name: build.build(ROOT / "examples" / "fmu" / name, out) for name in names}
-
-
-def cosim(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "cosim_bus.cli", *args], cwd=cwd, capture_output=True, text=True,
-                          timeout=180, stdin=subprocess.DEVNULL)
+@pytest.fixture
+def fmus(tool_fmus) -> dict[str, Path]:
+    return tool_fmus
 
 
 def test_order_two_through_a_derivative_of_its_own(fmus):
@@ -101,42 +91,7 @@ def test_discrete_integer_and_boolean_ports_take_part(fmus):
     assert sub.top(u)["positive"] == float(sub.derivatives()["y"][0] > 0)
 
 
-SYSTEM = """
-title = "an oscillator exported as a tool does, made to follow a sine source exported likewise"
-[run]
-dt = 0.05
-t_end = 6.0
-[coordinator]
-lambda = 0.3
-n = 1
-eps0 = 10.0
-[[subsystem]]
-name = "mass"
-source = "oscillator.fmu"
-parameters = { integrator = "rk4", substeps = 4, start = { x = 0.0, v = 3.0 } }
-inputs = { F = "force" }
-orders = { x = 2 }
-[[subsystem]]
-name = "reference"
-source = "sine_source.fmu"
-parameters = { integrator = "rk4", substeps = 10, orders = { y = 2 } }
-orders = { y = 2 }
-[[subsystem]]
-name = "logic"
-source = "ports.fmu"
-parameters = { integrator = "rk4", events = "located" }
-inputs.u = "mass.x"
-inputs.gain = { from = "reference.y", gain = 0.0, offset = 2.0 }
-inputs.gear = "reference.y"
-inputs.enable = { from = "mass.x", gain = 0.0, offset = 1.0 }
-[[boundary]]
-name = "force"
-initial = 0.0
-unit = "N"
-[[constraint]]
-name = "track"
-outputs = { "mass.x" = 1.0, "reference.y" = -1.0 }
-"""
+SYSTEM = (ROOT / "examples" / "fmu" / "track.toml").read_text()
 
 
 @pytest.mark.parametrize("transport, coupling, bound", [("memory", "hold", 1e-2), ("zenoh", "iterate", 2e-4)])
@@ -279,7 +234,10 @@ def test_a_co_simulation_fmu_gives_order_two_by_probing_its_saved_state(fmus, na
     assert (x, v) == (pytest.approx(me.derivatives()["x"][0], abs=1e-9), pytest.approx(me.derivatives()["x"][1],
                                                                                           abs=1e-6))
     for force in (-1.0, 2.0):
-        assert sub.top({"F": force})["x"] == pytest.approx(force - 4.0 * x - 0.4 * v, abs=1e-6)
+        assert sub.top({"F": force})["x"] == pytest.approx(force - 4.0 * x - 0.4 * v, abs=1e-7)
+    # smooth in the input: a difference over 1e-6 gives d x''/dF = 1/m, as window series and differences need
+    slope = (sub.top({"F": 2.0 + 1e-6})["x"] - sub.top({"F": 2.0})["x"]) / 1e-6
+    assert slope == pytest.approx(1.0, abs=1e-4)
     assert sub.derivatives()["x"][0] == x  # probing left the state as it was
     saved = sub.save_state()
     sub.step(0.5, 0.1, Inputs({"F": 3.0}))
@@ -371,3 +329,25 @@ static int output_derivative(Model *m, fmi2ValueReference vr, int order, double 
         assert top["x"] == pytest.approx(force - 4.0 * x - 0.4 * v, rel=1e-15, abs=1e-15)
         assert top["v"] == top["x"]
         assert top["spring_force"] == pytest.approx(4.0 * v + 0.4 * top["x"], rel=1e-15)
+
+
+def test_each_event_iteration_gets_a_fresh_zeroed_event_info(tmp_path):
+    """end_stop changed here so that fmi2NewDiscreteStates writes no field of the event info: handed a fresh,
+    zeroed structure each time, the event iteration ends at once and the run is that of the plain FMU (a
+    structure reused from a call that needed another iteration would loop until the limit)."""
+    if build.compiler() is None:
+        pytest.skip("no C compiler to build the example FMUs")
+    source = tmp_path / "src" / "end_stop"
+    source.mkdir(parents=True)
+    for name in ("modelDescription.xml", "end_stop.c"):
+        (source / name).write_bytes((ROOT / "examples" / "fmu" / "end_stop" / name).read_bytes())
+    c = (source / "end_stop.c").read_text()
+    (source / "end_stop.c").write_text("#define WRITE_NO_EVENT_INFO 1\n" + c)
+    silent = FMU(fmu=str(build.build(source, tmp_path)), integrator="rk4", substeps=10, events="located")
+    plain = FMU(fmu=str(build.build(ROOT / "examples" / "fmu" / "end_stop", tmp_path / "plain")), integrator="rk4",
+                substeps=10, events="located")
+    for k in range(30):
+        silent.step(0.1 * k, 0.1, {"u": 0.7})
+        plain.step(0.1 * k, 0.1, {"u": 0.7})
+    assert silent.events_handled == plain.events_handled == 1
+    assert silent.derivatives() == plain.derivatives()
