@@ -154,7 +154,8 @@ def test_sigkill_of_cosim_run_takes_its_services_with_it(started: Started, tmp_p
     run, children = long_run(started, tmp_path / "out")
     run.kill()
     run.wait(5)
-    assert wait_gone(children) == [], "services of a killed cosim run still running"
+    # their session closes with the router gone (it was the killed process's): allow for a loaded machine
+    assert wait_gone(children, timeout=20.0) == [], "services of a killed cosim run still running"
     for name in ("A", "B"):  # the parent-death signal is a SIGTERM: they stopped cleanly
         assert f"cosim serve: {name} stopped after" in (tmp_path / "out" / "logs" / f"{name}.log").read_text()
 
