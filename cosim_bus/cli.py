@@ -203,6 +203,8 @@ def _coupling_line(summary: Any) -> str:
             f"{_per_step(summary.coupling_passes_per_step, 'pass', 'passes')} per step "
             "(subsystem steps per macro step, repeats counted); "
             f"largest connection defect {_fmt(summary.coupling_max_defect)}")
+    if summary.coupling_startup_passes:
+        line += f"; {summary.coupling_startup_passes} of them start-up passes over parts of the first step"
     if summary.coupling_unconverged_steps:
         line += (f"; {summary.coupling_unconverged_steps} step(s) kept unsettled after coordinator."
                  "coupling_max_passes passes")

@@ -141,6 +141,7 @@ def error_table(rows: Sequence[Mapping[str, Any]], keys: Sequence[str], late: Se
 COUPLING_FORMS: tuple[tuple[str, str, int], ...] = (
     ("heun", "hold", 0), ("heun", "extrapolate", 1), ("heun", "iterate", 1), ("heun", "iterate", 2),
     ("rk4", "hold", 0), ("rk4", "extrapolate", 1), ("rk4", "iterate", 1), ("rk4", "iterate", 2),
+    ("rk4", "iterate", 3),
 )
 
 

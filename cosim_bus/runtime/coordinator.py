@@ -234,7 +234,9 @@ class Coordinator:
         if monitor is not None:
             monitor.status({"run_id": self.run_id, "status": "running", "step": 0, "steps_planned": N})
         loop: _Loop | None = None
-        coupling = make_coupling(self.config.coordinator, plan, cfg.dt)
+        coupling = make_coupling(self.config.coordinator, plan, cfg.dt,
+                                 sources_repeat=all(self.descriptions[sp.name].capabilities.repeat
+                                                    for sp in plan.subsystems if not sp.inputs))
         self.coupling = coupling
         attempt = 0
         try:
@@ -326,6 +328,7 @@ class Coordinator:
             coupling=coupling.name, coupling_order=coupling.order,
             coupling_passes_per_step=coupling.passes / max(done, 1) if done else math.nan,
             coupling_unconverged_steps=coupling.unconverged, coupling_max_defect=coupling.max_defect,
+            coupling_startup_passes=coupling.startup_passes,
             queries=queries, queries_per_step=queries / max(done, 1),
             batches=self.exchange.batches,
             interruptions=list(self.exchange.interruptions), diagnosis=diagnosis,
@@ -539,8 +542,9 @@ class _Loop:
             pts = self._stencil(sp, start, y, True, h) if sp.name in early else []
             du = coupling.input_derivatives(sp, ps.derivatives) if ps.derivatives is not None and sp.inputs \
                 and coupling is not None else []
-            requests[sp.name] = pack(StepRequest, run_id=self.co.run_id, step=k, t=t, dt=self.dt, inputs=u.tolist(),
-                                     input_derivatives=du, repeatable=ps.repeatable, attempt=ps.attempt,
+            requests[sp.name] = pack(StepRequest, run_id=self.co.run_id, step=k, t=t, dt=self.dt * ps.span,
+                                     inputs=u.tolist(), input_derivatives=du,
+                                     repeatable=ps.repeatable and (bool(sp.inputs) or ps.sources), attempt=ps.attempt,
                                      points=pts, jacobian=bool(pts) and sp.analytic,
                                      window=self._step_window(sp, u, start, z, y, w, yc, wy)
                                      if sp.name in windowed else None)

@@ -5,7 +5,9 @@ One small class per form behind one interface, as ``[coordinator] coupling`` cho
 * :class:`Hold`: z held over the step (the paper's scheme, first order);
 * :class:`Extrapolate`: the polynomial of degree ``coupling_order`` through the last values (one pass);
 * :class:`Iterate`: the polynomial through the last values and a guess of the step's end value; the step
-  is repeated from the subsystems' checkpoints until the guess is the value the fast loop finds.
+  is repeated from the subsystems' checkpoints until the guess is the value the fast loop finds. Its first
+  step finds the values at p - 1 points inside the step as well (start-up passes over a part of the step),
+  so that it, too, has the polynomial of degree p: the order of the scheme is not lost at its start.
 
 The coordinator loop asks :meth:`Coupling.begin` for the first pass of a step, :meth:`Coupling.again`
 after each pass for another one (or None to keep it), and tells :meth:`Coupling.accept` the values the
@@ -26,6 +28,7 @@ from numpy.typing import NDArray
 from ..config import CoordinatorSettings
 from ..numerics.coupling import FixedPoint, evaluate, taylor
 from ..protocol import DescribeReply
+from ..protocol.messages import MAX_ATTEMPTS
 from .plan import Plan, SubsystemPlan
 
 __all__ = ["Pass", "HELD", "Coupling", "Hold", "Extrapolate", "Iterate", "make_coupling", "coupling_problems",
@@ -40,7 +43,10 @@ class Pass:
 
     ``derivatives`` (p, len(w)): d^j w / dt^j at t_k, j = 1..p (None: held). ``start``: where the fast
     loop starts (z_k when None). ``resend``: the subsystems to step again on a repeated pass (the others'
-    steps do not depend on the guess), None for all.
+    steps do not depend on the guess), None for all. ``repeatable``: the subsystems with inputs keep the
+    state from before the step, to repeat it; with ``sources`` the sources too. ``span``: the pass steps
+    over span * dt from t_k (a start-up pass, to a point inside the step, when below 1); the pass a step
+    keeps has span 1.
     """
 
     attempt: int = 0
@@ -48,6 +54,8 @@ class Pass:
     start: FloatArray | None = None
     repeatable: bool = False
     resend: frozenset[str] | None = None
+    sources: bool = False
+    span: float = 1.0
 
 
 #: The pass of a held step (no polynomial, the fast loop from z_k, not repeatable).
@@ -59,7 +67,7 @@ class Coupling:
 
     name = "hold"
 
-    def __init__(self, settings: CoordinatorSettings, plan: Plan, dt: float) -> None:
+    def __init__(self, settings: CoordinatorSettings, plan: Plan, dt: float, sources_repeat: bool = False) -> None:
         self.order = settings.coupling_order if self.name != "hold" else 0
         self.dt = dt
         self.nz = len(plan.boundary)
@@ -68,10 +76,12 @@ class Coupling:
         # u = offset + Gw w for each subsystem
         self._gw = {sp.name: np.hstack([sp.Gz, sp.Gy[:, self.linked]]) for sp in plan.subsystems}
         self.history: list[FloatArray] = []  # w at t_k, t_(k-1), ... (newest first)
+        self.times: list[float] = []  # their times, in steps (k, k - 1, ...; start-up points in between)
         self.passes = 0  # subsystem step evaluations, repeats counted (per step of the whole system)
         self.defects: list[float] = []  # |z_(k+1) - z the subsystems were given at t_(k+1)|, per step
         self.max_defect = 0.0
         self.unconverged = 0  # steps kept when the iteration did not converge within its passes
+        self.startup_passes = 0  # passes of a start-up over parts of a first step (part of ``passes``)
 
     def signals(self, z: FloatArray, y: FloatArray) -> FloatArray:
         """w = [z, y of the linked outputs]."""
@@ -84,7 +94,7 @@ class Coupling:
     def begin(self, k: int, z: FloatArray, y: FloatArray) -> Pass:
         """The first pass of step k from (z_k, y_k)."""
         if not self.history:
-            self.history = [self.signals(z, y)]
+            self.history, self.times = [self.signals(z, y)], [float(k)]
         self.passes += 1
         return self._first(k, z)
 
@@ -95,13 +105,21 @@ class Coupling:
         """After a pass of step k: the next pass, or None to keep this one."""
         return None
 
+    def past(self, k: int, q: int) -> tuple[list[float], FloatArray]:
+        """The newest q + 1 values of w and their times in steps from t_k (0, then negative)."""
+        return [t - k for t in self.times[: q + 1]], np.array(self.history[: q + 1])
+
     def accept(self, k: int, sent: Pass, z_new: FloatArray, y_new: FloatArray) -> None:
         """Step k ended with (z_(k+1), y_(k+1)) from the pass ``sent``."""
         end = self._given_at_end(sent)
         defect = float(np.max(np.abs(z_new - end))) if len(z_new) else 0.0
         self.defects = [*self.defects[-49:], defect]
         self.max_defect = max(self.max_defect, defect)
+        self._remember(k, z_new, y_new)
+
+    def _remember(self, k: int, z_new: FloatArray, y_new: FloatArray) -> None:
         self.history = [self.signals(z_new, y_new), *self.history][: self.order + 1]
+        self.times = [float(k + 1), *self.times][: self.order + 1]
 
     def _given_at_end(self, sent: Pass) -> FloatArray:
         """z at t_(k+1) as the subsystems were given it in pass ``sent``."""
@@ -152,8 +170,7 @@ class Extrapolate(Coupling):
         q = min(self.order, len(self.history) - 1)
         if q == 0:
             return HELD
-        D = taylor([-float(i) for i in range(q + 1)], np.array(self.history[: q + 1]), self.dt)
-        return Pass(derivatives=D)
+        return Pass(derivatives=taylor(*self.past(k, q), self.dt))
 
 
 class Iterate(Coupling):
@@ -163,57 +180,152 @@ class Iterate(Coupling):
 
     A pass whose fast loop ended saturated (z still being brought onto the sliding surface, the reaching
     phase) is kept as it is: there is no fixed point to find yet.
+
+    **Start-up.** With no past values (the first step, or the first after a resume), a polynomial of degree
+    p >= 2 needs p - 1 more points. Those are taken inside the step, at t_k + i dt / p (i = 1..p-1): a sweep
+    is p passes from the checkpoint over i / p of the step (the last over the whole step), all with the
+    polynomial through z_k and the guesses at the p points, each running the fast loop at its end; the
+    sweeps repeat until the guesses are the values found. Without it the first step's polynomial would be
+    linear, its local error O(dt^3), and the scheme third order whatever p (measured:
+    ``examples/paper/accuracy.py --coupling``). It needs every subsystem, sources included, to repeat steps
+    (``sources_repeat``); otherwise, or when a start-up pass ends saturated (an inconsistent start: there
+    is no order to keep yet), the step starts as the later ones do, with the degrees the history allows.
     """
 
     name = "iterate"
 
-    def __init__(self, settings: CoordinatorSettings, plan: Plan, dt: float) -> None:
-        super().__init__(settings, plan, dt)
+    def __init__(self, settings: CoordinatorSettings, plan: Plan, dt: float, sources_repeat: bool = False) -> None:
+        super().__init__(settings, plan, dt, sources_repeat)
         self.tol = settings.coupling_tol
         self.max_passes = settings.coupling_max_passes
         # a repeated pass steps again only the subsystems whose inputs depend on the guess
         self.resend = frozenset(sp.name for sp in plan.subsystems if sp.inputs)
+        self.sources_repeat = sources_repeat or len(self.resend) == len(plan.subsystems)
         self._guess: FloatArray | None = None
         self._fp: FixedPoint | None = None
+        self._base = 0  # the attempt of the step's first plain pass
+        self._startup: _Startup | None = None
+        # the most sweeps of a start-up, its attempts leaving room for the plain passes of the step
+        self.max_sweeps = max(1, min(self.max_passes, (MAX_ATTEMPTS - self.max_passes) // max(self.order, 1)))
 
-    def _pass(self, z: FloatArray, guess: FloatArray, attempt: int) -> Pass:
+    def _pass(self, z: FloatArray, guess: FloatArray, attempt: int, k: int, whole: bool = False) -> Pass:
         q = min(self.order, len(self.history))
-        points = np.array([guess, *self.history[:q]])
-        D = taylor([1.0] + [-float(i) for i in range(q)], points, self.dt)
+        taus, past = self.past(k, q - 1)
+        D = taylor([1.0, *taus], np.vstack([guess, past]), self.dt)
         return Pass(attempt=attempt, derivatives=D, start=None if attempt == 0 else guess[: self.nz].copy(),
-                    repeatable=True,
-                    resend=None if attempt == 0 else self.resend)
+                    repeatable=True, resend=None if attempt == 0 or whole else self.resend, sources=whole)
 
     def _first(self, k: int, z: FloatArray) -> Pass:
+        if self.order >= 2 and len(self.history) == 1 and self.sources_repeat:
+            self._startup = _Startup(self.history[0], self.order, self.tol)
+            self.startup_passes += 1
+            return self._startup.pass_(self, 0)
+        return self._plain_first(k, z, 0)
+
+    def _plain_first(self, k: int, z: FloatArray, attempt: int) -> Pass:
         # the guess: the polynomial through the past values, at t_(k+1) (held at the first step)
         q = min(self.order, len(self.history) - 1)
         w = self.history[0]
         if q > 0:
-            D = taylor([-float(i) for i in range(q + 1)], np.array(self.history[: q + 1]), self.dt)
-            w = evaluate(w, D, self.dt)
-        self._guess = w
+            w = evaluate(w, taylor(*self.past(k, q), self.dt), self.dt)
+        self._guess, self._base = w, attempt
         self._fp = FixedPoint(w, self.tol, memory=2)
-        return self._pass(z, w, 0)
+        return self._pass(z, w, attempt, k, whole=attempt > 0)
 
     def again(self, k: int, sent: Pass, z_new: FloatArray, y_new: FloatArray, saturated: bool) -> Pass | None:
-        assert self._guess is not None and self._fp is not None
         got = self.signals(z_new, y_new)
+        if self._startup is not None:
+            return self._startup_again(k, sent, got, saturated)
+        assert self._guess is not None and self._fp is not None
         if saturated or self._fp.converged(self._guess, got):
             return None
-        if sent.attempt + 1 >= self.max_passes:
+        if sent.attempt + 1 - self._base >= self.max_passes:
             self.unconverged += 1
             return None
         self._guess = self._fp.next(self._guess, got)
         self.passes += 1
-        return self._pass(z_new, self._guess, sent.attempt + 1)
+        return self._pass(z_new, self._guess, sent.attempt + 1, k)
+
+    def _startup_again(self, k: int, sent: Pass, got: FloatArray, saturated: bool) -> Pass | None:
+        st = self._startup
+        assert st is not None
+        if saturated and sent.span < 1.0:  # the reaching phase: start as a later step does
+            self._startup = None
+            self.passes += 1
+            return self._plain_first(k, got[: self.nz], sent.attempt + 1)
+        done = st.took(got)
+        if done is not None and (done or saturated or st.sweeps >= self.max_sweeps):
+            self.unconverged += not (done or saturated)
+            return None
+        self.passes += 1
+        self.startup_passes += 1
+        return st.pass_(self, sent.attempt + 1)
+
+    def accept(self, k: int, sent: Pass, z_new: FloatArray, y_new: FloatArray) -> None:
+        st, self._startup = self._startup, None
+        super().accept(k, sent, z_new, y_new)
+        if st is not None and st.found is not None:  # the points inside the step join the history
+            p = st.p
+            self.history = [self.history[0], *st.found[-2::-1], *self.history[1:]][: self.order + 1]
+            self.times = [self.times[0], *(k + i / p for i in range(p - 1, 0, -1)), *self.times[1:]][
+                : self.order + 1]
+
+
+class _Startup:
+    """The sweeps of an iterated first step (see :class:`Iterate`): the guesses of w at t_k + i dt / p,
+    i = 1..p, and the values the fast loop found there in the sweep under way.
+
+    The first sweep goes point by point: each pass's value joins the polynomial the next pass extrapolates
+    (held for the first). Its values are the first guesses; from there on every pass of a sweep has the
+    polynomial through the same guesses, and :class:`FixedPoint` takes the sweep's values to the next."""
+
+    def __init__(self, w0: FloatArray, p: int, tol: float) -> None:
+        self.w0, self.p, self.tol = w0, p, tol
+        self.spans = [i / p for i in range(1, p + 1)]
+        self.guess = np.tile(w0, (p, 1))
+        self.fp: FixedPoint | None = None
+        self.got: list[FloatArray] = []
+        self.sweeps = 0
+        self.found: FloatArray | None = None  # the values of the last complete sweep
+
+    def pass_(self, it: Iterate, attempt: int) -> Pass:
+        """The pass to the next point of the sweep."""
+        i = len(self.got)
+        if self.sweeps == 0:  # point by point: through z_k and the values found so far, extrapolated
+            taus, pts = [0.0, *self.spans[:i]], np.vstack([self.w0, *self.got])
+            D = taylor(taus, pts, it.dt)
+            self.guess[i] = evaluate(self.w0, D, self.spans[i] * it.dt)
+        else:
+            D = taylor([0.0, *self.spans], np.vstack([self.w0, self.guess]), it.dt)
+        return Pass(attempt=attempt, derivatives=D if len(D) else None,
+                    start=None if attempt == 0 else self.guess[i, : it.nz].copy(),
+                    repeatable=True, resend=None, sources=True, span=self.spans[i])
+
+    def took(self, got: FloatArray) -> bool | None:
+        """After a pass: None while the sweep goes on; at its end whether the guesses were the values found
+        (and, when not, the next guesses)."""
+        self.got.append(got)
+        if len(self.got) < self.p:
+            return None
+        found = np.array(self.got)
+        self.got, self.sweeps, self.found = [], self.sweeps + 1, found
+        if self.fp is None:  # the first sweep gave the first guesses
+            self.fp = FixedPoint(found.ravel(), self.tol, memory=2 * self.p)
+            self.guess = found
+            return False
+        if self.fp.converged(self.guess.ravel(), found.ravel()):
+            return True
+        self.guess = self.fp.next(self.guess.ravel(), found.ravel()).reshape(found.shape)
+        return False
 
 
 FORMS: dict[str, type[Coupling]] = {"hold": Hold, "extrapolate": Extrapolate, "iterate": Iterate}
 
 
-def make_coupling(settings: CoordinatorSettings, plan: Plan, dt: float) -> Coupling:
-    """The coupling form ``settings.coupling`` for the run."""
-    return FORMS[settings.coupling](settings, plan, dt)
+def make_coupling(settings: CoordinatorSettings, plan: Plan, dt: float, sources_repeat: bool = False) -> Coupling:
+    """The coupling form ``settings.coupling`` for the run (``sources_repeat``: the subsystems without inputs
+    can repeat steps too)."""
+    return FORMS[settings.coupling](settings, plan, dt, sources_repeat)
 
 
 def coupling_problems(settings: CoordinatorSettings, plan: Plan,

@@ -93,6 +93,7 @@ class RunSummary:
     coupling_order: int = 0  # the degree of z's polynomial over a step (0: held)
     coupling_passes_per_step: float = 1.0  # subsystem step evaluations per macro step, repeats counted
     coupling_unconverged_steps: int = 0  # iterate: steps kept after coupling_max_passes without settling
+    coupling_startup_passes: int = 0  # iterate: passes of the first step over parts of it (in passes per step)
     coupling_max_defect: float = 0.0  # largest |z_(k+1) - z the subsystems were given at t_(k+1)|
     queries: int = 0  # bus queries sent (a batch to one process serving several subsystems counts one)
     queries_per_step: float = 0.0

@@ -43,7 +43,8 @@ def test_a_count_per_step_is_singular_when_it_prints_as_one(value, text):
 
 def test_the_coupling_line_says_one_pass():
     summary = SimpleNamespace(coupling="extrapolate", coupling_order=1, coupling_passes_per_step=1.0,
-                              coupling_max_defect=0.25, coupling_unconverged_steps=0)
+                              coupling_max_defect=0.25, coupling_unconverged_steps=0,
+                              coupling_startup_passes=0)
     assert cli._coupling_line(summary).startswith("coupling extrapolate (order 1): 1 pass per step (")
     summary.coupling_passes_per_step = 3.17
     assert cli._coupling_line(summary).startswith("coupling extrapolate (order 1): 3.17 passes per step (")

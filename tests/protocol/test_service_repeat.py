@@ -133,6 +133,17 @@ def test_a_repeated_step_starts_again_from_the_state_before_it():
     assert step(svc, 1, 1.0).derivatives == step(fresh, 1, 1.0).derivatives
 
 
+def test_a_repeat_may_step_over_part_of_the_step_from_the_state_before_it():
+    # the start-up passes of an iterated first step: the same step from its checkpoint, over dt / 3 and 2 dt / 3
+    svc = service()
+    step(svc, 0, 1.0, du=(2.0,), repeatable=True, dt=0.5 / 3)
+    part = step(svc, 0, 1.0, du=(2.0,), attempt=1, repeatable=True, dt=1.0 / 3)
+    whole = step(svc, 0, 1.0, du=(2.0,), attempt=2, repeatable=True, dt=0.5)
+    assert part.derivatives == step(service(), 0, 1.0, du=(2.0,), dt=1.0 / 3).derivatives
+    assert whole.derivatives == step(service(), 0, 1.0, du=(2.0,), dt=0.5).derivatives
+    assert svc._sub.steps == [0.0, 0.0, 0.0]
+
+
 def test_a_retried_attempt_is_answered_from_the_cache():
     svc = service()
     step(svc, 0, 1.0, repeatable=True)

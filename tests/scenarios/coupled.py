@@ -47,3 +47,14 @@ class BoundedDomainA(SubsystemA):
         super().__init__(**kw)
         self._fct = lambda u: -math.sqrt(2.0 - u)
         self._dfct = lambda u: 0.5 / math.sqrt(2.0 - u)
+
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "services"))
+from electric import CurrentSource  # noqa: E402
+
+
+class NoCheckpointSource(CurrentSource):
+    """The electric example's current source without checkpoints: a source that cannot repeat a step."""
+
+    save_state = Subsystem.save_state
+    restore_state = Subsystem.restore_state

@@ -24,6 +24,7 @@ from ..conftest import PAPER, ROOT, load_script, paper_system
 
 acc = load_script(PAPER / "accuracy.py", "paper_accuracy_coupling")
 VARIANTS = (Path(__file__).resolve().parent / "coupled.py").as_posix()
+ELECTRIC = ROOT / "examples" / "electric"
 
 
 def columns(out: Path) -> dict[str, np.ndarray]:
@@ -76,6 +77,44 @@ def test_iteration_makes_rk4_third_order_in_a_few_passes(reference, tmp_path):
         assert s.status == "completed" and s.coupling_unconverged_steps == 0
         assert 2.0 < s.coupling_passes_per_step < 4.5
         assert s.coupling_max_defect < 1e-6  # every kept pass settled: its z at t_(k+1) is the one found
+
+
+def test_iteration_of_order_3_reaches_rk4s_fourth_order_from_the_first_step(reference, tmp_path):
+    # the first step's start-up passes give it the cubic too: without them it is linear, and the scheme
+    # third order (observed 2.84; with them 4.09, at 0.94 times the error of monolithic RK4)
+    runs = [error(reference, tmp_path, dt, "rk4", "coordinator.coupling=iterate", "coordinator.coupling_order=3")
+            for dt in (0.1, 0.05)]
+    assert math.log2(runs[0][0] / runs[1][0]) > 3.7
+    mono = acc.monolithic("atan", "rk4", 0.05)
+    t = np.arange(len(mono["A.y"])) * 0.05
+    assert runs[1][0] < 1.5 * float(np.max(np.abs(mono["A.y"] - acc.reference_on_grid(reference, t, "atan")["A.y"])))
+    for _, s in runs:
+        assert s.status == "completed" and s.coupling_unconverged_steps == 0
+        assert 3 <= s.coupling_startup_passes <= 36  # sweeps of 3 passes over 1/3, 2/3 and the whole first step
+        assert s.coupling_passes_per_step < 4.5
+
+
+def test_a_start_up_in_the_reaching_phase_is_given_up_after_its_first_pass(tmp_path):
+    # fig12a starts far from the sliding surface: the first pass ends saturated, and the step goes on as held
+    s = run_memory(paper_system("fig12a", "coordinator.coupling=iterate", "coordinator.coupling_order=3"), tmp_path)
+    assert s.status == "completed" and s.converged and s.coupling_startup_passes == 1
+
+
+def test_a_source_that_cannot_repeat_steps_takes_part_in_iterate_without_a_start_up(tmp_path):
+    # a source's steps do not depend on the guess, so it need not repeat them; only a start-up over parts
+    # of the first step would step it again, and there is none then (the first step is linear, as later ones)
+    src = f"subsystem.src.source={VARIANTS}:NoCheckpointSource"
+    system = ELECTRIC / "scalar.toml"
+    from cosim_bus.config import load_system
+
+    for order in (1, 3):
+        s = run_memory(load_system(system, [src, "coordinator.coupling=iterate", f"coordinator.coupling_order={order}",
+                                            "run.t_end=1.0"]), tmp_path / str(order))
+        assert s.status == "completed", s.message
+        assert s.coupling_startup_passes == 0 and s.coupling_passes_per_step > 1.5
+    full = run_memory(load_system(system, ["coordinator.coupling=iterate", "coordinator.coupling_order=3",
+                                           "run.t_end=1.0"]), tmp_path / "repeats")
+    assert full.status == "completed" and full.coupling_startup_passes > 0
 
 
 def test_with_euler_the_polynomial_changes_nothing_but_the_passes(tmp_path):
@@ -145,9 +184,10 @@ def test_the_console_warns_before_an_extrapolation_outside_the_stable_region(tmp
 def test_the_coupling_example_of_the_readme(tmp_path):
     s = run_memory(paper_system("coupling"), tmp_path / "iterate")
     held = run_memory(paper_system("coupling", "coordinator.coupling=hold"), tmp_path / "hold")
-    assert s.coupling == "iterate" and s.coupling_order == 2 and s.converged
+    assert s.coupling == "iterate" and s.coupling_order == 3 and s.converged
     assert 2.5 < s.coupling_passes_per_step < 4.0 and s.coupling_unconverged_steps == 0
-    assert s.late_max_abs_g < 2e-5 < 1e-3 < held.late_max_abs_g
+    assert s.coupling_startup_passes >= 3
+    assert s.late_max_abs_g < 2e-6 < 1e-3 < held.late_max_abs_g  # observed 1.2e-6 and 5.3e-3
 
 
 def test_a_window_reaching_outside_the_models_domain_narrows_instead_of_failing(tmp_path):
