@@ -20,13 +20,16 @@ RK4 = ("--set", "subsystem.A.parameters.integrator=rk4", "--set", "subsystem.B.p
        "--set", "subsystem.A.parameters.fct=atan")
 
 
-@pytest.mark.parametrize(("coupling", "zquery"), [("iterate", "exact"), ("extrapolate", "window"),
-                                                  ("iterate", "window")])
-def test_zenoh_equals_memory(coupling, zquery, tmp_path):
+# "coupling" (examples/paper/coupling.toml) starts consistently, so iterate starts up over parts of its first
+# step; fig6a starts in the reaching phase, where the start-up is given up after its first pass
+@pytest.mark.parametrize(("case", "coupling", "zquery"), [("coupling", "iterate", "exact"),
+                                                          ("fig6a", "extrapolate", "window"),
+                                                          ("fig6a", "iterate", "window")])
+def test_zenoh_equals_memory(case, coupling, zquery, tmp_path):
     args = (*RK4, "--set", f"coordinator.coupling={coupling}", "--set", "coordinator.coupling_order=2",
             "--set", f"coordinator.zquery={zquery}", "--set", "run.t_end=3")
-    run_case("fig6a", tmp_path / "mem", "--transport", "memory", *args)
-    proc = run_case("fig6a", tmp_path / "bus", *args)
+    run_case(case, tmp_path / "mem", "--transport", "memory", *args)
+    proc = run_case(case, tmp_path / "bus", *args)
     assert f"coupling {coupling} (order 2)" in proc.stdout
     assert " per step (subsystem steps per macro step" in proc.stdout
     _, a = results(tmp_path / "mem")
@@ -39,3 +42,6 @@ def test_zenoh_equals_memory(coupling, zquery, tmp_path):
     assert bus["coupling_passes_per_step"] == mem["coupling_passes_per_step"]
     if coupling == "iterate":
         assert bus["coupling_passes_per_step"] > 1.5
+        # the first step's start-up passes (over parts of it, from the services' checkpoints) crossed the bus
+        assert bus["coupling_startup_passes"] == mem["coupling_startup_passes"]
+        assert bus["coupling_startup_passes"] > 2 if case == "coupling" else bus["coupling_startup_passes"] == 1
