@@ -205,8 +205,9 @@ class Iterate(Coupling):
         self._fp: FixedPoint | None = None
         self._base = 0  # the attempt of the step's first plain pass
         self._startup: _Startup | None = None
-        # the most sweeps of a start-up, its attempts leaving room for the plain passes of the step
-        self.max_sweeps = max(1, min(self.max_passes, (MAX_ATTEMPTS - self.max_passes) // max(self.order, 1)))
+        # the most sweeps of a start-up, its attempts leaving room for the plain passes of the step (none, and
+        # no start-up, when coupling_max_passes leaves no room under the protocol's bound on attempts)
+        self.max_sweeps = min(self.max_passes, (MAX_ATTEMPTS - self.max_passes) // max(self.order, 1))
 
     def _pass(self, z: FloatArray, guess: FloatArray, attempt: int, k: int, whole: bool = False) -> Pass:
         q = min(self.order, len(self.history))
@@ -216,7 +217,7 @@ class Iterate(Coupling):
                     repeatable=True, resend=None if attempt == 0 or whole else self.resend, sources=whole)
 
     def _first(self, k: int, z: FloatArray) -> Pass:
-        if self.order >= 2 and len(self.history) == 1 and self.sources_repeat:
+        if self.order >= 2 and len(self.history) == 1 and self.sources_repeat and self.max_sweeps >= 1:
             self._startup = _Startup(self.history[0], self.order, self.tol)
             self.startup_passes += 1
             return self._startup.pass_(self, 0)

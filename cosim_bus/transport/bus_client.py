@@ -265,8 +265,15 @@ def alive_subsystems(session: zenoh.Session, timeout: float = 1.0, runs: Sequenc
 
     One liveliness query over all runs, and one per run of ``runs`` (access-control rules may allow a run's
     own tokens where they deny the wildcard over all runs), each ending by ``timeout`` seconds at most. What
-    the session may not see, or cannot reach, is simply absent.
+    the session may not see, or cannot reach, is simply absent. An empty answer is asked for once more, with
+    three times the timeout: a router on a loaded machine may answer late, and the hints built on this
+    survey would then say that nothing is on the bus.
     """
+    seen = _alive(session, timeout, runs)
+    return seen or _alive(session, 3.0 * timeout, runs)
+
+
+def _alive(session: zenoh.Session, timeout: float, runs: Sequence[str]) -> set[tuple[str, str]]:
     handlers = []
     for selector in (_ALIVE_EVERY_RUN, *(keys.sub_alive_all(run) for run in runs)):
         try:

@@ -94,6 +94,16 @@ def test_iteration_of_order_3_reaches_rk4s_fourth_order_from_the_first_step(refe
         assert s.coupling_passes_per_step < 4.5
 
 
+def test_start_up_attempts_stay_within_the_protocols_bound(tmp_path):
+    # attempts are numbered 0..64 on the wire: with coupling_max_passes = 62 a start-up of order 3 has no room
+    # (its sweeps take 3 attempts each, and the plain passes after it up to 62), so the first step is plain
+    for passes, startup in ((20, True), (62, False)):
+        s = run_memory(paper_system("coupling", f"coordinator.coupling_max_passes={passes}", "run.t_end=1"),
+                       tmp_path / str(passes))
+        assert s.status == "completed", s.message
+        assert (s.coupling_startup_passes > 0) == startup
+
+
 def test_a_start_up_in_the_reaching_phase_is_given_up_after_its_first_pass(tmp_path):
     # fig12a starts far from the sliding surface: the first pass ends saturated, and the step goes on as held
     s = run_memory(paper_system("fig12a", "coordinator.coupling=iterate", "coordinator.coupling_order=3"), tmp_path)
