@@ -409,9 +409,20 @@ class SubsystemService:
                                      f"{cap} z-queries per step (its supplier's --max-queries-per-step; a trial "
                                      "point counts one, one more per input with the analytic Jacobian, a window "
                                      f"the samples its fit takes); {used} answered, this request asks for {asked}. "
-                                     "Lower coordinator.n or ask the supplier for a larger budget")
+                                     + self._over_budget_advice(state))
         self._used[key] = used + asked_count
         return min(samples, cap - used - asked_count)
+
+    def _over_budget_advice(self, state: int) -> str:
+        """What to change when the budget of ``state`` is used up: a repeated step (the coordinator's
+        coupling = "iterate") spends it once per pass."""
+        last = self._last_step
+        if last is not None and last[0] == self._run_id and last[1] == state - 1 and last[2] > 0:
+            return (f"The step to state {state} was repeated (pass {last[2] + 1}: the coordinator's coupling = "
+                    "\"iterate\"), and every pass's z-queries count against the same step's budget: use "
+                    "coordinator.coupling = \"extrapolate\", lower coordinator.n, or ask the supplier for a larger "
+                    "budget")
+        return "Lower coordinator.n or ask the supplier for a larger budget"
 
     def _budget_moved_on(self, req: StepRequest) -> None:
         """The budget's bookkeeping after a step: where the new state's trial inputs may lie, and the counts

@@ -165,6 +165,11 @@ def budget_notes(plan: Plan, settings: CoordinatorSettings, descriptions: Mappin
                          f"stops over budget, {advice}"
                          + ("" if sp.analytic else f" (or give it an analytic Jacobian: {1 + len(sp.inputs)} z-queries "
                                                    "per iteration)"))
+        if settings.coupling == "iterate" and caps.max_queries_per_step is not None and sp.inputs:
+            lines.append(f"subsystem {sp.name} answers {caps.max_queries_per_step} z-queries per step at most, and "
+                         "coupling = \"iterate\" repeats each step (about 3 passes, more in its first step), every "
+                         "pass's z-queries counting against the same step's budget: if the run stops over budget, "
+                         "use coordinator.coupling = \"extrapolate\" or ask its supplier for a larger budget")
     return lines
 
 

@@ -92,6 +92,49 @@ def test_points_count_per_state_and_an_over_budget_request_is_refused_before_ste
     assert service.refused_over_budget == 3
 
 
+class RepeatableAffine(Affine):
+    """Affine that can save and restore its state: the coordinator's coupling = "iterate" may repeat its steps."""
+
+    def save_state(self) -> bytes:
+        return np.float64(self.x).tobytes()
+
+    def restore_state(self, data: bytes) -> None:
+        self.x = float(np.frombuffer(data)[0])
+
+
+def test_every_pass_of_a_repeated_step_counts_against_the_same_steps_budget():
+    # repeating a step from its checkpoint reveals y at another state: the repeats share the step's budget,
+    # and the refusal says that the repeats (iterate) spent it
+    service = SubsystemService(RepeatableAffine, "A", run_id=RUN, budget=QueryBudget(max_queries_per_step=4))
+    decode(service.handle(encode(DescribeRequest(run_id=RUN, subsystem="A"))))
+
+    def step(attempt: int) -> object:
+        return decode(service.handle(encode(StepRequest(run_id=RUN, step=0, t=0.0, dt=0.1, inputs=[1.0],
+                                                        points=[[0.5]] * 2, repeatable=True, attempt=attempt))))
+
+    assert isinstance(step(0), StepReply) and isinstance(step(1), StepReply)  # 2 + 2 of 4
+    err = step(2)
+    assert isinstance(err, ErrorReply) and err.code == "budget"
+    assert "repeated" in err.message and 'coupling = "extrapolate"' in err.message
+    assert service._sub.x == pytest.approx(0.1)  # the refused pass stepped nothing: the state of pass 2 is kept
+
+
+def test_the_coordinator_says_before_step_0_that_iterate_spends_the_budget_per_pass():
+    from cosim_bus.protocol import Capabilities, DescribeReply
+    from cosim_bus.runtime.plan import compile_plan
+    from cosim_bus.runtime.zquery import budget_notes
+
+    system = paper_system("coupling")
+    desc = {n: DescribeReply(run_id=RUN, subsystem=n, inputs=[{"name": "u"}], outputs=[{"name": "y", "order": 2}],
+                             capabilities=Capabilities(repeat=True, input_order=3,
+                                                       max_queries_per_step=64 if n == "A" else None),
+                             initial=[[1.0, 1.0]]) for n in ("A", "B")}
+    notes = budget_notes(compile_plan(system.config, desc), system.config.coordinator, desc)
+    assert any(line.startswith("subsystem A answers 64 z-queries per step at most, and coupling = \"iterate\"")
+               for line in notes), notes
+    assert not any(line.startswith("subsystem B") for line in notes)
+
+
 def test_a_window_takes_at_most_what_is_left_and_counts_its_samples():
     wide = WindowSpec(center=[0.0], axes=[[1.0]], tol=1e-12, max_samples=129)
     service = _service(max_queries_per_step=7)
