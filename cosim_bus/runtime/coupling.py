@@ -181,7 +181,7 @@ class Iterate(Coupling):
     A pass whose fast loop ended saturated (z still being brought onto the sliding surface, the reaching
     phase) is kept as it is: there is no fixed point to find yet.
 
-    **Start-up.** With no past values (the first step, or the first after a resume), a polynomial of degree
+    **Start-up.** With no past values (the first step), a polynomial of degree
     p >= 2 needs p - 1 more points. Those are taken inside the step, at t_k + i dt / p (i = 1..p-1): a sweep
     is p passes from the checkpoint over i / p of the step (the last over the whole step), all with the
     polynomial through z_k and the guesses at the p points, each running the fast loop at its end; the

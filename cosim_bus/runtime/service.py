@@ -340,7 +340,10 @@ class SubsystemService:
         saved = _read_checkpoint(path)
         sub.restore_state(saved.data)
         self._state = req.state
-        self._before = None
+        # the state before the last step, from which a repeat of it starts (coupling = "iterate"): the
+        # checkpoint of the state before, written after the last pass of the step that led there
+        before = self._checkpoint_path(req.run_id, req.state - 1)
+        self._before = (req.state - 1, _read_checkpoint(before).data) if req.state > 0 and before.is_file() else None
         self._last_step = (req.run_id, req.state - 1, saved.attempt, saved.reply) if saved.reply else None
         return encode(RestoreReply(run_id=req.run_id, subsystem=self.name, state=self._state,
                                    derivatives=self._derivatives()))

@@ -72,3 +72,40 @@ def test_cosim_run_restarts_its_own_child_and_resumes(tmp_path):
     assert summary["status"] == "completed" and [i["cause"] for i in summary["interruptions"]] == ["subsystem A"]
     np.testing.assert_allclose(np.array(read_results(out / "results.csv")[1]), reference(tmp_path), rtol=0,
                                atol=1e-12, equal_nan=True)
+
+
+def test_an_iterated_run_resumes_after_a_kill_mid_pass_as_if_uninterrupted(tmp_path):
+    # coupling = iterate repeats steps from the services' in-memory checkpoints (and starts up over parts of
+    # the first step); a service killed while a step is being repeated comes back from its last checkpoint
+    # on disk, the step is sent again from its first pass, and the results are those of an uninterrupted run
+    iterate = ["--set", "run.t_end=12", "--set", "subsystem.A.parameters.delay=0.01", "--set",
+               "coordinator.zquery=exact", "--set", "coordinator.coupling=iterate", "--set",
+               "coordinator.coupling_order=2", "--set", "subsystem.A.parameters.integrator=rk4", "--set",
+               "subsystem.B.parameters.integrator=rk4", "--set",
+               f"subsystem.A.source={ROOT / CKPT_A.split(':')[0]}:CheckpointedSlowA"]
+    out = tmp_path / "out"
+    proc = subprocess.Popen(COSIM + ["run", SYSTEM, "--out", str(out), "--no-plots", *iterate], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        assert proc.stdout is not None
+        line = ""
+        while "started A (pid" not in line:
+            line = proc.stdout.readline()
+            assert line, "cosim run ended before starting its services"
+        pid = int(line.split("started A (pid ")[1].split(")")[0])
+        wait_rows(out / "results.csv", 40, proc)
+        os.kill(pid, signal.SIGKILL)  # a child this test's command started: end it by its PID
+        rest, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, rest
+    assert "is back and restored" in rest
+    mem = cosim("run", SYSTEM, "--transport", "memory", "--out", str(tmp_path / "mem"), "--no-plots", *iterate)
+    assert mem.returncode == 0, mem.stderr
+    bus, alone = (json.loads((d / "summary.json").read_text()) for d in (out, tmp_path / "mem"))
+    assert bus["status"] == "completed" and [i["cause"] for i in bus["interruptions"]] == ["subsystem A"]
+    assert bus["coupling_startup_passes"] == alone["coupling_startup_passes"] > 0
+    np.testing.assert_allclose(np.array(read_results(out / "results.csv")[1]),
+                               np.array(read_results(tmp_path / "mem" / "results.csv")[1]), rtol=0, atol=1e-12,
+                               equal_nan=True)

@@ -144,6 +144,28 @@ def test_a_repeat_may_step_over_part_of_the_step_from_the_state_before_it():
     assert svc._sub.steps == [0.0, 0.0, 0.0]
 
 
+def test_a_service_restored_after_a_step_can_still_repeat_it(tmp_path):
+    # a service killed during the fast loop of a repeatable step comes back restored to the state after it
+    # (its checkpoint on disk); the step's next pass must repeat it from the state before it, also on disk
+    from cosim_bus.protocol import RestoreReply, RestoreRequest
+
+    def durable() -> SubsystemService:
+        svc = SubsystemService(Ramp, "A", tmp_path)
+        assert isinstance(decode(svc.handle(encode(DescribeRequest(run_id=RUN, subsystem="A")))), DescribeReply)
+        return svc
+
+    first = durable()
+    step(first, 0, 1.0, repeatable=True)  # state 1
+    step(first, 1, 1.0, repeatable=True)  # state 2, the step from state 1 kept
+    back = durable()  # the restarted process
+    assert isinstance(decode(back.handle(encode(RestoreRequest(run_id=RUN, state=2)))), RestoreReply)
+    again = step(back, 1, 1.0, du=(4.0,), attempt=1, repeatable=True)
+    assert isinstance(again, StepReply), again
+    alone = service()
+    step(alone, 0, 1.0)
+    assert again.derivatives == step(alone, 1, 1.0, du=(4.0,)).derivatives
+
+
 def test_a_retried_attempt_is_answered_from_the_cache():
     svc = service()
     step(svc, 0, 1.0, repeatable=True)
