@@ -181,11 +181,11 @@ class Iterate(Coupling):
     A pass whose fast loop ended saturated (z still being brought onto the sliding surface, the reaching
     phase) is kept as it is: there is no fixed point to find yet.
 
-    **Start-up.** With no past values (the first step), a polynomial of degree
-    p >= 2 needs p - 1 more points. Those are taken inside the step, at t_k + i dt / p (i = 1..p-1): a sweep
-    is p passes from the checkpoint over i / p of the step (the last over the whole step), all with the
-    polynomial through z_k and the guesses at the p points, each running the fast loop at its end; the
-    sweeps repeat until the guesses are the values found. Without it the first step's polynomial would be
+    **Start-up.** With no past values (the first step), a polynomial of degree p >= 2 needs p - 1 more
+    points. Those are taken inside the step, at t_k + i dt / p (i = 1..p-1): a sweep is p passes from the
+    checkpoint over i / p of the step (the last over the whole step), all with the polynomial through z_k
+    and the guesses at the p points, each running the fast loop at its end; the sweeps repeat until the
+    guesses are the values found. Without it the first step's polynomial would be
     linear, its local error O(dt^3), and the scheme third order whatever p (measured:
     ``examples/paper/accuracy.py --coupling``). It needs every subsystem, sources included, to repeat steps
     (``sources_repeat``); otherwise, or when a start-up pass ends saturated (an inconsistent start: there
