@@ -132,7 +132,9 @@ class CoordinatorSettings(_Table):
     coupling_tol: float = Field(1e-9, gt=0, lt=1, description="iterate: the step is repeated until z at its end "
                                 "moves less than this, relative to max(1, |z|)")
     coupling_max_passes: int = Field(12, ge=2, le=64, description="iterate: the most passes of one step (the "
-                                     "last is kept, and counted in the summary, when they do not settle)")
+                                     "last is kept, and counted in the summary, when they do not settle); the "
+                                     "first step's start-up (coupling_order >= 2) takes at most as many sweeps of "
+                                     "coupling_order passes")
 
 
 class InputLink(_Table):
