@@ -94,16 +94,20 @@ def test_discrete_integer_and_boolean_ports_take_part(fmus):
 SYSTEM = (ROOT / "examples" / "fmu" / "track.toml").read_text()
 
 
-@pytest.mark.parametrize("transport, coupling, bound", [("memory", "hold", 1e-2), ("zenoh", "iterate", 2e-4)])
+@pytest.mark.parametrize("transport, coupling, order, bound", [("memory", "hold", 1, 1e-2),
+                                                                ("zenoh", "iterate", 1, 2e-4),
+                                                                ("memory", "iterate", 3, 2e-6)])
 def test_coupled_the_oscillator_follows_the_source_and_the_ports_are_recorded(fmus, tmp_path, transport, coupling,
-                                                                              bound):
+                                                                              order, bound):
     """Held, x lags the source by the within-step drift (3.8e-3 here); iterated with inputs as polynomials over
-    the step (the FMUs repeat steps from checkpoints kept in memory), it follows to 7e-5."""
+    the step (the FMUs repeat steps from checkpoints kept in memory), it follows to 7e-5, and to 9.8e-7 with the
+    cubic (order 3), whose start-up repeats the FMUs' first step over parts of it (the sources' too)."""
     for path in fmus.values():
         (tmp_path / path.name).write_bytes(path.read_bytes())
     (tmp_path / "track.toml").write_text(SYSTEM)
     proc = cosim("run", str(tmp_path / "track.toml"), "--out", str(tmp_path / "out"), "--no-plots",
-                 "--transport", transport, "--set", f"coordinator.coupling={coupling}")
+                 "--transport", transport, "--set", f"coordinator.coupling={coupling}",
+                 "--set", f"coordinator.coupling_order={order}")
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "subsystem mass: oscillator.fmu; outputs x (q=2)" in proc.stdout
     names, rows = read_results(tmp_path / "out" / "results.csv")
@@ -119,6 +123,7 @@ def test_coupled_the_oscillator_follows_the_source_and_the_ports_are_recorded(fm
     assert set(np.unique(col["logic.positive"])) == {0.0, 1.0}
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["status"] == "completed" and summary["converged"]
+    assert (summary["coupling_startup_passes"] > 0) == (order >= 2)
 
 
 def test_a_call_the_fmu_refuses_is_reported_with_the_fmus_own_log_line(fmus, tmp_path):
