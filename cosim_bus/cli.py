@@ -129,11 +129,14 @@ def _print_plan(co: Any, cfg: Any) -> None:
     print(f"  {cfg.run.steps} steps of dt = {cfg.run.dt:g} s to t = {cfg.run.t_end:g} s; "
           f"lambda = {c.lam:g}, n = {c.n}, eps0 = {c.eps0:g}, z-query {c.zquery}"
           + (f", coupling {c.coupling} (order {c.coupling_order})" if c.coupling != "hold" else ""))
-    from .runtime.coupling import extrapolation_warning
+    from .runtime.coupling import extrapolation_warning, startup_note
     from .runtime.zquery import budget_notes
 
     for line in budget_notes(plan, c, co.descriptions):
         print(f"  {line}")
+    note = startup_note(c, plan, co.descriptions)
+    if note:
+        print(f"  {note}")
 
     warning = extrapolation_warning(c, cfg.run.dt)
     if warning:

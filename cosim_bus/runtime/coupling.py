@@ -32,7 +32,7 @@ from ..protocol.messages import MAX_ATTEMPTS
 from .plan import Plan, SubsystemPlan
 
 __all__ = ["Pass", "HELD", "Coupling", "Hold", "Extrapolate", "Iterate", "make_coupling", "coupling_problems",
-           "stability_note", "extrapolation_warning"]
+           "stability_note", "extrapolation_warning", "startup_note"]
 
 FloatArray = NDArray[np.float64]
 
@@ -380,3 +380,23 @@ def extrapolation_warning(settings: CoordinatorSettings, dt: float) -> str:
     return "warning: " + stability_note(settings, dt)
 
 
+
+
+def startup_note(settings: CoordinatorSettings, plan: Plan, descriptions: Mapping[str, DescribeReply]) -> str:
+    """A line for the start of an iterated run of order >= 3 that cannot start up over parts of its first step
+    (a source that cannot repeat steps, or no room for the sweeps under the protocol's attempts): its first
+    step's polynomial is then linear, which caps the scheme's order at 3 ("" when it can start up, and for
+    order 2, third order either way)."""
+    if settings.coupling != "iterate" or settings.coupling_order < 3:
+        return ""
+    stuck = [sp.name for sp in plan.subsystems if not sp.inputs and not descriptions[sp.name].capabilities.repeat]
+    if stuck:
+        why = (f"{'sources' if len(stuck) > 1 else 'source'} {', '.join(stuck)} cannot repeat steps (no save_state / "
+               "restore_state)")
+    elif (MAX_ATTEMPTS - settings.coupling_max_passes) // settings.coupling_order < 1:
+        why = (f"coordinator.coupling_max_passes = {settings.coupling_max_passes} leaves its sweeps no room under "
+               f"the {MAX_ATTEMPTS} attempts a step may take")
+    else:
+        return ""
+    return (f"note: iterate's first step has no start-up over parts of it: {why}; its polynomial is linear, so the "
+            f"scheme is third order at most, whatever coupling_order (docs/algorithm.md, \"Coupling\")")

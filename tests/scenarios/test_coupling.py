@@ -125,6 +125,15 @@ def test_a_source_that_cannot_repeat_steps_takes_part_in_iterate_without_a_start
     full = run_memory(load_system(system, ["coordinator.coupling=iterate", "coordinator.coupling_order=3",
                                            "run.t_end=1.0"]), tmp_path / "repeats")
     assert full.status == "completed" and full.coupling_startup_passes > 0
+    # the run says before step 0 that its order is capped, and why
+    from cosim_bus.runtime.coupling import startup_note
+
+    for sets, said in (([src], "source src cannot repeat steps"), ([], "")):
+        co = memory_coordinator(load_system(system, [*sets, "coordinator.coupling=iterate",
+                                                     "coordinator.coupling_order=3"]))
+        co.handshake()
+        note = startup_note(co.config.coordinator, co.plan, co.descriptions)
+        assert (said in note and "third order at most" in note) if said else note == ""
 
 
 def test_with_euler_the_polynomial_changes_nothing_but_the_passes(tmp_path):
