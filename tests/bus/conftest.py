@@ -3,6 +3,8 @@ coordinators started as ``cosim`` commands. Every process a test starts is ended
 
 from __future__ import annotations
 
+import os
+import random
 import socket
 import subprocess
 import sys
@@ -16,10 +18,29 @@ ROOT = Path(__file__).resolve().parents[2]
 COSIM = [sys.executable, "-m", "cosim_bus.cli"]
 
 
+#: Each test worker (pytest-xdist's gw0, gw1, ...; a run without workers too) draws its ports from a range of
+#: its own, below the kernel's ephemeral ports (32768 and up here), where the routers of `cosim run` and
+#: every client connection get theirs: a port one worker found free cannot be taken meanwhile by another
+#: worker's router or connection, and a test never reaches a router it did not start.
+_WORKER = os.environ.get("PYTEST_XDIST_WORKER", "")
+_SPAN = 1500
+_BASE = 20000 + _SPAN * (int(_WORKER[2:]) + 1 if _WORKER[2:].isdigit() else 0)
+_handed: set[int] = set()
+
+
 def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+    """A loopback port that is free now, in this worker's range, and not handed out before by this worker."""
+    for port in random.sample(range(_BASE, _BASE + _SPAN), _SPAN):
+        if port in _handed:
+            continue
+        with socket.socket() as s:
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                continue
+        _handed.add(port)
+        return port
+    raise RuntimeError(f"no free loopback port left in {_BASE}..{_BASE + _SPAN - 1}")
 
 
 def wait_port(port: int, timeout: float = 15.0) -> None:
@@ -77,8 +98,9 @@ def procs(tmp_path: Path) -> Iterator[Processes]:
 def router(procs: Processes) -> str:
     """A ``cosim router`` on a free loopback port; its locator."""
     port = free_port()
-    procs.start(["router", "--listen", f"tcp/127.0.0.1:{port}"], "router")
+    proc = procs.start(["router", "--listen", f"tcp/127.0.0.1:{port}"], "router")
     wait_port(port)
+    assert proc.poll() is None, procs.log("router")  # it is our router that listens there
     return f"tcp/127.0.0.1:{port}"
 
 
