@@ -296,11 +296,13 @@ def coordinate(system: SystemFile, bus: BusOptions, run_id: str, out_dir: Path, 
     try:
         if own:
             report(f"  joined the bus ({bus.describe()}); looking for {', '.join(names)} on run {run_id!r}")
-        found = wait_for_subsystems(session, run_id, names, wait, report, abort=abort, endpoints=bus.connect)
+        during: set[tuple[str, str]] = set()  # what was alive on the bus while waiting, on any run
+        found = wait_for_subsystems(session, run_id, names, wait, report, abort=abort, endpoints=bus.connect,
+                                    elsewhere=during)
         missing = [n for n in names if n not in found]
         if missing:
             alone = bool(bus.connect) and not linked(session)
-            seen = set() if alone else alive_subsystems(session, timeout=1.0, runs=[run_id])
+            seen = set() if alone else during | alive_subsystems(session, timeout=1.0, runs=[run_id])
             raise SubsystemUnavailable(_missing_message(system, bus, run_id, missing, found, wait, alone=alone,
                                                         seen=seen),
                                        subsystem=missing[0])

@@ -201,16 +201,22 @@ class ZenohTransport(Transport):
         self._batch_queriers.clear()
 
 
+#: The liveliness tokens of every subsystem of every run (``keys.sub_alive_all`` takes one run only).
+_ALIVE_EVERY_RUN = f"{keys.ROOT}/*/sub/*/alive"
+
+
 def wait_for_subsystems(session: zenoh.Session, run_id: str, names: Sequence[str], timeout: float,
                         report: Callable[[str], None] | None = None,
                         abort: Callable[[], str | None] | None = None,
-                        endpoints: Sequence[str] = ()) -> set[str]:
+                        endpoints: Sequence[str] = (), elsewhere: set[tuple[str, str]] | None = None) -> set[str]:
     """Wait until every subsystem's liveliness token is seen, or ``timeout`` seconds pass.
 
     Returns the names found; ``report`` receives a line for each subsystem as it appears, and one line
     every 2 s naming those still missing, which also says so when the session reaches nothing at
     ``endpoints`` (the locators it was told to connect to). ``abort`` is polled; a message from it ends the
-    wait with :class:`SubsystemUnavailable` (e.g. a child process that died).
+    wait with :class:`SubsystemUnavailable` (e.g. a child process that died). ``elsewhere``, when given,
+    collects the (run id, name) of every subsystem alive on the bus during the wait, on any run: what a
+    message about those not found can point to.
     """
     wanted = set(names)
     found: set[str] = set()
@@ -230,6 +236,23 @@ def wait_for_subsystems(session: zenoh.Session, run_id: str, names: Sequence[str
                 all_found.set()
 
     sub = session.liveliness().declare_subscriber(keys.sub_alive_all(run_id), on_sample, history=True)
+    watch = None
+    if elsewhere is not None:
+        def on_any(sample: zenoh.Sample) -> None:
+            key = str(sample.key_expr)
+            name = keys.name_from_alive(key)
+            if name and key.startswith(f"{keys.ROOT}/"):
+                pair = (key.split("/")[1], name)
+                with lock:
+                    if sample.kind == zenoh.SampleKind.PUT:
+                        elsewhere.add(pair)
+                    else:
+                        elsewhere.discard(pair)
+
+        try:
+            watch = session.liveliness().declare_subscriber(_ALIVE_EVERY_RUN, on_any, history=True)
+        except zenoh.ZError:  # access control may deny the wildcard: the survey after the wait asks per run
+            watch = None
     try:
         deadline = time.monotonic() + timeout
         next_report = time.monotonic() + 2.0
@@ -252,12 +275,10 @@ def wait_for_subsystems(session: zenoh.Session, run_id: str, names: Sequence[str
                        + (f" (nothing reachable at {', '.join(endpoints)} yet)" if alone else ""))
     finally:
         sub.undeclare()
+        if watch is not None:
+            watch.undeclare()
     with lock:
         return set(found)
-
-
-#: The liveliness tokens of every subsystem of every run (``keys.sub_alive_all`` takes one run only).
-_ALIVE_EVERY_RUN = f"{keys.ROOT}/*/sub/*/alive"
 
 
 def alive_subsystems(session: zenoh.Session, timeout: float = 1.0, runs: Sequence[str] = ()) -> set[tuple[str, str]]:
