@@ -37,10 +37,16 @@ class ResultsWriter:
         self.rows += 1
 
     def close(self) -> None:
+        """Flush, sync and close; ``rows`` is then the rows the file holds. A signal that stops a run (raised
+        as KeyboardInterrupt between two statements) may land after a row was handed to the file and before
+        it was counted: the file is what was kept, so it is counted again (a buffered write of one line is
+        whole or not at all)."""
         if not self._f.closed:
             self._f.flush()
             os.fsync(self._f.fileno())
             self._f.close()
+            with open(self.path, "rb") as f:
+                self.rows = sum(chunk.count(b"\n") for chunk in iter(lambda: f.read(1 << 20), b"")) - 1
 
 
 def read_results(path: Path) -> tuple[list[str], list[list[float]]]:

@@ -101,6 +101,31 @@ def test_summaries_name_the_signal(tmp_path):
     assert late.steps == 3 and late.message.startswith("stopped by SIGTERM at step 3 (t = 0.3 s)")
 
 
+def test_a_row_handed_to_the_file_as_a_signal_lands_is_counted(tmp_path):
+    # the stop signal is raised between two statements: here after the row reached the file, before the
+    # writer counted it; the summary's step count comes from the rows the file holds
+    from cosim_bus.runtime.results import read_results
+
+    writer = ResultsWriter(tmp_path / "results.csv", ["t", "z"])
+    writer.write([0.0, 0.0])
+    real = writer._f
+
+    class SignalAfterFlush:
+        def write(self, text: str) -> int:
+            return real.write(text)
+
+        def flush(self) -> None:
+            real.flush()
+            raise Stopped(signal.SIGTERM)
+
+    writer._f = SignalAfterFlush()  # type: ignore[assignment]
+    with pytest.raises(Stopped):
+        writer.write([0.1, 1.0])
+    writer._f = real
+    writer.close()
+    assert writer.rows == 2 == len(read_results(tmp_path / "results.csv")[1])
+
+
 def test_sigterm_stops_a_memory_run(tmp_path):
     out = tmp_path / "out"
     run = subprocess.Popen([sys.executable, "-m", "cosim_bus.cli", "run", str(PAPER / "fig6a.toml"), "--transport",
