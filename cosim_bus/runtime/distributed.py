@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from ..config import SystemFile
-from ..errors import ConfigError, SubsystemUnavailable
+from ..errors import ConfigError, SubsystemUnavailable, TransportError
 from ..transport.zenoh_bus import (
     BatchHost,
     BusOptions,
@@ -334,6 +334,20 @@ def coordinate(system: SystemFile, bus: BusOptions, run_id: str, out_dir: Path, 
             session.close()
 
 
+def _embedded_router(tries: int = 5) -> tuple[Any, str]:
+    """The session of ``cosim run``'s own router on a free loopback port, and its locator. A port found free
+    can be taken before the router binds it (another ``cosim run`` starting at the same moment, as in a
+    parameter sweep): then the next free port is tried."""
+    for attempt in range(tries):
+        locator = f"tcp/127.0.0.1:{free_port()}"
+        try:
+            return open_session(BusOptions(mode="router", listen=(locator,))), locator
+        except TransportError as exc:
+            if "in use" not in str(exc) or attempt == tries - 1:
+                raise
+    raise AssertionError("unreachable")
+
+
 def free_port(host: str = "127.0.0.1") -> int:
     """A TCP port free on ``host`` right now."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
@@ -479,9 +493,8 @@ def run_embedded(system: SystemFile, out_dir: Path, *, wait: float = 30.0, timeo
     logs = out_dir / "logs"
     logs.mkdir(exist_ok=True)
     run_id = new_run_id()
-    locator = f"tcp/127.0.0.1:{free_port()}"
+    session, locator = _embedded_router()
     bus = BusOptions(mode="router", listen=(locator,))
-    session = open_session(bus)
     children: list[tuple[str, subprocess.Popen[bytes], Path]] = []
     commands: dict[str, list[str]] = {}
     env = dict(os.environ, PYTHONUNBUFFERED="1")
