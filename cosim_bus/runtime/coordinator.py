@@ -46,7 +46,7 @@ from ..protocol import (
     pack,
 )
 from ..transport.base import Transport
-from .coupling import HELD, Coupling, Pass, coupling_problems, make_coupling, stability_note
+from .coupling import HELD, Coupling, Pass, coupling_problems, make_coupling, sources_that_cannot_repeat, stability_note
 from .exchange import Exchange, FaultPolicy
 from .junctions import expand_junctions
 from .plan import Plan, SubsystemPlan, compile_plan
@@ -235,8 +235,7 @@ class Coordinator:
             monitor.status({"run_id": self.run_id, "status": "running", "step": 0, "steps_planned": N})
         loop: _Loop | None = None
         coupling = make_coupling(self.config.coordinator, plan, cfg.dt,
-                                 sources_repeat=all(self.descriptions[sp.name].capabilities.repeat
-                                                    for sp in plan.subsystems if not sp.inputs))
+                                 sources_repeat=not sources_that_cannot_repeat(plan, self.descriptions))
         self.coupling = coupling
         attempt = 0
         try:

@@ -32,7 +32,7 @@ from ..protocol.messages import MAX_ATTEMPTS
 from .plan import Plan, SubsystemPlan
 
 __all__ = ["Pass", "HELD", "Coupling", "Hold", "Extrapolate", "Iterate", "make_coupling", "coupling_problems",
-           "stability_note", "extrapolation_warning", "startup_note"]
+           "stability_note", "extrapolation_warning", "startup_note", "startup_sweeps", "sources_that_cannot_repeat"]
 
 FloatArray = NDArray[np.float64]
 
@@ -205,11 +205,9 @@ class Iterate(Coupling):
         self._fp: FixedPoint | None = None
         self._base = 0  # the attempt of the step's first plain pass
         self._startup: _Startup | None = None
-        # the most sweeps of a start-up, its attempts leaving room for the plain passes of the step (none, and
-        # no start-up, when coupling_max_passes leaves no room under the protocol's bound on attempts)
-        self.max_sweeps = min(self.max_passes, (MAX_ATTEMPTS - self.max_passes) // max(self.order, 1))
+        self.max_sweeps = startup_sweeps(settings)
 
-    def _pass(self, z: FloatArray, guess: FloatArray, attempt: int, k: int, whole: bool = False) -> Pass:
+    def _pass(self, guess: FloatArray, attempt: int, k: int, whole: bool = False) -> Pass:
         q = min(self.order, len(self.history))
         taus, past = self.past(k, q - 1)
         D = taylor([1.0, *taus], np.vstack([guess, past]), self.dt)
@@ -221,9 +219,9 @@ class Iterate(Coupling):
             self._startup = _Startup(self.history[0], self.order, self.tol)
             self.startup_passes += 1
             return self._startup.pass_(self, 0)
-        return self._plain_first(k, z, 0)
+        return self._plain_first(k, 0)
 
-    def _plain_first(self, k: int, z: FloatArray, attempt: int) -> Pass:
+    def _plain_first(self, k: int, attempt: int) -> Pass:
         # the guess: the polynomial through the past values, at t_(k+1) (held at the first step)
         q = min(self.order, len(self.history) - 1)
         w = self.history[0]
@@ -231,7 +229,7 @@ class Iterate(Coupling):
             w = evaluate(w, taylor(*self.past(k, q), self.dt), self.dt)
         self._guess, self._base = w, attempt
         self._fp = FixedPoint(w, self.tol, memory=2)
-        return self._pass(z, w, attempt, k, whole=attempt > 0)
+        return self._pass(w, attempt, k, whole=attempt > 0)
 
     def again(self, k: int, sent: Pass, z_new: FloatArray, y_new: FloatArray, saturated: bool) -> Pass | None:
         got = self.signals(z_new, y_new)
@@ -245,7 +243,7 @@ class Iterate(Coupling):
             return None
         self._guess = self._fp.next(self._guess, got)
         self.passes += 1
-        return self._pass(z_new, self._guess, sent.attempt + 1, k)
+        return self._pass(self._guess, sent.attempt + 1, k)
 
     def _startup_again(self, k: int, sent: Pass, got: FloatArray, saturated: bool) -> Pass | None:
         st = self._startup
@@ -253,7 +251,7 @@ class Iterate(Coupling):
         if saturated and sent.span < 1.0:  # the reaching phase: start as a later step does
             self._startup = None
             self.passes += 1
-            return self._plain_first(k, got[: self.nz], sent.attempt + 1)
+            return self._plain_first(k, sent.attempt + 1)
         done = st.took(got)
         if done is not None and (done or saturated or st.sweeps >= self.max_sweeps):
             self.unconverged += not (done or saturated)
@@ -382,6 +380,19 @@ def extrapolation_warning(settings: CoordinatorSettings, dt: float) -> str:
 
 
 
+def startup_sweeps(settings: CoordinatorSettings) -> int:
+    """The most sweeps an iterated first step's start-up may take: ``coupling_max_passes``, fewer so that its
+    attempts leave the step's plain passes room under the protocol's bound on attempts (0: no start-up)."""
+    return min(settings.coupling_max_passes,
+               (MAX_ATTEMPTS - settings.coupling_max_passes) // max(settings.coupling_order, 1))
+
+
+def sources_that_cannot_repeat(plan: Plan, descriptions: Mapping[str, DescribeReply]) -> list[str]:
+    """The subsystems without inputs that cannot repeat steps: a start-up, which steps them again over parts of
+    the first step, is not possible with them."""
+    return [sp.name for sp in plan.subsystems if not sp.inputs and not descriptions[sp.name].capabilities.repeat]
+
+
 def startup_note(settings: CoordinatorSettings, plan: Plan, descriptions: Mapping[str, DescribeReply]) -> str:
     """A line for the start of an iterated run of order >= 3 that cannot start up over parts of its first step
     (a source that cannot repeat steps, or no room for the sweeps under the protocol's attempts): its first
@@ -389,11 +400,11 @@ def startup_note(settings: CoordinatorSettings, plan: Plan, descriptions: Mappin
     order 2, third order either way)."""
     if settings.coupling != "iterate" or settings.coupling_order < 3:
         return ""
-    stuck = [sp.name for sp in plan.subsystems if not sp.inputs and not descriptions[sp.name].capabilities.repeat]
+    stuck = sources_that_cannot_repeat(plan, descriptions)
     if stuck:
         why = (f"{'sources' if len(stuck) > 1 else 'source'} {', '.join(stuck)} cannot repeat steps (no save_state / "
                "restore_state)")
-    elif (MAX_ATTEMPTS - settings.coupling_max_passes) // settings.coupling_order < 1:
+    elif startup_sweeps(settings) < 1:
         why = (f"coordinator.coupling_max_passes = {settings.coupling_max_passes} leaves its sweeps no room under "
                f"the {MAX_ATTEMPTS} attempts a step may take")
     else:

@@ -239,10 +239,8 @@ def wait_for_subsystems(session: zenoh.Session, run_id: str, names: Sequence[str
     watch = None
     if elsewhere is not None:
         def on_any(sample: zenoh.Sample) -> None:
-            key = str(sample.key_expr)
-            name = keys.name_from_alive(key)
-            if name and key.startswith(f"{keys.ROOT}/"):
-                pair = (key.split("/")[1], name)
+            pair = _run_and_name(str(sample.key_expr))
+            if pair is not None:
                 with lock:
                     if sample.kind == zenoh.SampleKind.PUT:
                         elsewhere.add(pair)
@@ -281,20 +279,19 @@ def wait_for_subsystems(session: zenoh.Session, run_id: str, names: Sequence[str
         return set(found)
 
 
+def _run_and_name(key: str) -> tuple[str, str] | None:
+    """(run id, subsystem name) of a liveliness token's key, None for another key."""
+    name = keys.name_from_alive(key)
+    return (key.split("/")[1], name) if name and key.startswith(f"{keys.ROOT}/") else None
+
+
 def alive_subsystems(session: zenoh.Session, timeout: float = 1.0, runs: Sequence[str] = ()) -> set[tuple[str, str]]:
     """The (run id, subsystem name) pairs whose liveliness tokens the session sees now, on every run.
 
     One liveliness query over all runs, and one per run of ``runs`` (access-control rules may allow a run's
     own tokens where they deny the wildcard over all runs), each ending by ``timeout`` seconds at most. What
-    the session may not see, or cannot reach, is simply absent. An empty answer is asked for once more, with
-    three times the timeout: a router on a loaded machine may answer late, and the hints built on this
-    survey would then say that nothing is on the bus.
+    the session may not see, or cannot reach, is simply absent.
     """
-    seen = _alive(session, timeout, runs)
-    return seen or _alive(session, 3.0 * timeout, runs)
-
-
-def _alive(session: zenoh.Session, timeout: float, runs: Sequence[str]) -> set[tuple[str, str]]:
     handlers = []
     for selector in (_ALIVE_EVERY_RUN, *(keys.sub_alive_all(run) for run in runs)):
         try:
@@ -304,12 +301,9 @@ def _alive(session: zenoh.Session, timeout: float, runs: Sequence[str]) -> set[t
     seen: set[tuple[str, str]] = set()
     for handler in handlers:
         for reply in handler:
-            if reply.ok is None:
-                continue
-            key = str(reply.ok.key_expr)
-            name = keys.name_from_alive(key)
-            if name and key.startswith(f"{keys.ROOT}/"):
-                seen.add((key.split("/")[1], name))
+            pair = _run_and_name(str(reply.ok.key_expr)) if reply.ok is not None else None
+            if pair is not None:
+                seen.add(pair)
     return seen
 
 

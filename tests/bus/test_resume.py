@@ -48,9 +48,10 @@ def test_restarted_service_resumes_the_run(procs: Processes, router, tmp_path):
     assert list((tmp_path / "state").glob("A.r5.*.ckpt"))  # the checkpoints stayed with the supplier
 
 
-def test_cosim_run_restarts_its_own_child_and_resumes(tmp_path):
-    out = tmp_path / "out"
-    proc = subprocess.Popen(COSIM + ["run", SYSTEM, "--out", str(out), "--no-plots", *SETTINGS,
+def kill_a_mid_run(out, args: list[str], rows: int) -> tuple[int, str]:
+    """``cosim run SYSTEM --out OUT ARGS`` with the checkpointed A; A's process is killed (by its PID, a child
+    this test's command started) once ``rows`` rows are written. Returns the command's exit code and output."""
+    proc = subprocess.Popen(COSIM + ["run", SYSTEM, "--out", str(out), "--no-plots", *args,
                                      "--set", f"subsystem.A.source={ROOT / CKPT_A.split(':')[0]}:CheckpointedSlowA"],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
@@ -60,13 +61,19 @@ def test_cosim_run_restarts_its_own_child_and_resumes(tmp_path):
             line = proc.stdout.readline()
             assert line, "cosim run ended before starting its services"
         pid = int(line.split("started A (pid ")[1].split(")")[0])
-        wait_rows(out / "results.csv", 60, proc)
-        os.kill(pid, signal.SIGKILL)  # a child this test's command started: end it by its PID
+        wait_rows(out / "results.csv", rows, proc)
+        os.kill(pid, signal.SIGKILL)
         rest, _ = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == 0, rest
+    return proc.returncode, rest
+
+
+def test_cosim_run_restarts_its_own_child_and_resumes(tmp_path):
+    out = tmp_path / "out"
+    code, rest = kill_a_mid_run(out, SETTINGS, 60)
+    assert code == 0, rest
     assert "restarted A (pid" in rest and "is back and restored" in rest
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "completed" and [i["cause"] for i in summary["interruptions"]] == ["subsystem A"]
@@ -81,27 +88,13 @@ def test_an_iterated_run_resumes_after_a_kill_mid_pass_as_if_uninterrupted(tmp_p
     iterate = ["--set", "run.t_end=12", "--set", "subsystem.A.parameters.delay=0.01", "--set",
                "coordinator.zquery=exact", "--set", "coordinator.coupling=iterate", "--set",
                "coordinator.coupling_order=2", "--set", "subsystem.A.parameters.integrator=rk4", "--set",
-               "subsystem.B.parameters.integrator=rk4", "--set",
-               f"subsystem.A.source={ROOT / CKPT_A.split(':')[0]}:CheckpointedSlowA"]
+               "subsystem.B.parameters.integrator=rk4"]
     out = tmp_path / "out"
-    proc = subprocess.Popen(COSIM + ["run", SYSTEM, "--out", str(out), "--no-plots", *iterate], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    try:
-        assert proc.stdout is not None
-        line = ""
-        while "started A (pid" not in line:
-            line = proc.stdout.readline()
-            assert line, "cosim run ended before starting its services"
-        pid = int(line.split("started A (pid ")[1].split(")")[0])
-        wait_rows(out / "results.csv", 40, proc)
-        os.kill(pid, signal.SIGKILL)  # a child this test's command started: end it by its PID
-        rest, _ = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 0, rest
+    code, rest = kill_a_mid_run(out, iterate, 40)
+    assert code == 0, rest
     assert "is back and restored" in rest
-    mem = cosim("run", SYSTEM, "--transport", "memory", "--out", str(tmp_path / "mem"), "--no-plots", *iterate)
+    mem = cosim("run", SYSTEM, "--transport", "memory", "--out", str(tmp_path / "mem"), "--no-plots", *iterate,
+                "--set", f"subsystem.A.source={ROOT / CKPT_A.split(':')[0]}:CheckpointedSlowA")
     assert mem.returncode == 0, mem.stderr
     bus, alone = (json.loads((d / "summary.json").read_text()) for d in (out, tmp_path / "mem"))
     assert bus["status"] == "completed" and [i["cause"] for i in bus["interruptions"]] == ["subsystem A"]
