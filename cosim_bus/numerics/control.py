@@ -75,7 +75,8 @@ def newton_direction(J: FloatArray, s: FloatArray) -> FloatArray:
             raise SingularJacobianError(f"the Jacobian ds/dz is not finite: {j}")
         if abs(j) < _TINY:
             raise SingularJacobianError(f"the Jacobian ds/dz is zero ({j:g})")
-        return -np.asarray(s, dtype=float) / j
+        direction: FloatArray = -np.asarray(s, dtype=float) / j
+        return direction
     if not np.isfinite(J).all():
         raise SingularJacobianError(f"the Jacobian ds/dz is not finite: {J.tolist()}")
     cond = np.linalg.cond(J)
