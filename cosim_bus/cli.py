@@ -413,7 +413,7 @@ def cmd_watch(args: argparse.Namespace) -> int:
     import threading
 
     from .runtime.distributed import Reachability, on_stop_signals
-    from .transport.zenoh_bus import open_session, watch_run
+    from .transport.zenoh_bus import AliveEverywhere, open_session, watch_run
 
     stop = threading.Event()
     on_stop_signals(lambda *_: stop.set())
@@ -450,6 +450,7 @@ def cmd_watch(args: argparse.Namespace) -> int:
     code = 0
     with open_session(bus) as session:
         subs = watch_run(session, args.run, on_status, on_rows)
+        alive = AliveEverywhere(session)  # what the bus has, if the run never shows: seen during the watch
         print(f"cosim watch: run {args.run!r}; waiting for status ...", flush=True)
         deadline = None if args.timeout is None else time.monotonic() + args.timeout
         reach = Reachability(session, bus.connect, "cosim watch", lambda line: print(line, flush=True))
@@ -459,18 +460,21 @@ def cmd_watch(args: argparse.Namespace) -> int:
                     print(f"cosim watch: timeout after {args.timeout:g} s"
                           + ("" if seen.get("ended") else "; the run had not ended"), flush=True)
                 else:
-                    print(_unseen(session, args.run, args.timeout, reach), file=sys.stderr, flush=True)
+                    print(_unseen(session, args.run, args.timeout, reach, alive.seen()), file=sys.stderr,
+                          flush=True)
                     code = 1
                 break
             reach.check()
         for s in subs:
             s.undeclare()
+        alive.close()
     return code
 
 
-def _unseen(session: Any, run: str, timeout: float, reach: Any) -> str:
+def _unseen(session: Any, run: str, timeout: float, reach: Any, during: set[tuple[str, str]]) -> str:
     """Why ``cosim watch`` saw nothing of run ``run`` within ``timeout`` seconds: nothing was reachable, the
-    runs the bus does have (the closest as a guess), or no coordinator running it."""
+    runs the bus does have (``during``: the subsystems seen alive during the watch, and a survey now; the
+    closest run as a guess), or no coordinator running it."""
     import difflib
 
     from .runtime.distributed import router_command, runs_seen
@@ -482,7 +486,7 @@ def _unseen(session: Any, run: str, timeout: float, reach: Any) -> str:
         return (f"{text}: nothing was reachable at {where}; is a router running there "
                 f"({router_command(reach.endpoints[0])})?")
     by_run: dict[str, set[str]] = {}
-    for r, name in alive_subsystems(session, timeout=1.0, runs=[run]):
+    for r, name in during | alive_subsystems(session, timeout=1.0, runs=[run]):
         by_run.setdefault(r, set()).add(name)
     here = sorted(by_run.pop(run, set()))
     text += f": no coordinator published one (is `cosim coordinate ... --run {run}` running?)"

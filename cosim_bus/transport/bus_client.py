@@ -236,21 +236,7 @@ def wait_for_subsystems(session: zenoh.Session, run_id: str, names: Sequence[str
                 all_found.set()
 
     sub = session.liveliness().declare_subscriber(keys.sub_alive_all(run_id), on_sample, history=True)
-    watch = None
-    if elsewhere is not None:
-        def on_any(sample: zenoh.Sample) -> None:
-            pair = _run_and_name(str(sample.key_expr))
-            if pair is not None:
-                with lock:
-                    if sample.kind == zenoh.SampleKind.PUT:
-                        elsewhere.add(pair)
-                    else:
-                        elsewhere.discard(pair)
-
-        try:
-            watch = session.liveliness().declare_subscriber(_ALIVE_EVERY_RUN, on_any, history=True)
-        except zenoh.ZError:  # access control may deny the wildcard: the survey after the wait asks per run
-            watch = None
+    watch = AliveEverywhere(session, elsewhere) if elsewhere is not None else None
     try:
         deadline = time.monotonic() + timeout
         next_report = time.monotonic() + 2.0
@@ -274,9 +260,46 @@ def wait_for_subsystems(session: zenoh.Session, run_id: str, names: Sequence[str
     finally:
         sub.undeclare()
         if watch is not None:
-            watch.undeclare()
+            watch.close()
     with lock:
         return set(found)
+
+
+class AliveEverywhere:
+    """Every subsystem alive on the bus, on any run, while it is open: a liveliness subscriber over all runs
+    (with history), adding each token that appears to ``pairs`` as (run id, name) and removing each that goes.
+
+    What a message about a subsystem not found can point to: it sees what came and went during a wait, where a
+    survey afterwards (:func:`alive_subsystems`) can come back empty from a loaded router. Access control may
+    deny the wildcard; then it sees nothing and the survey's per-run queries remain.
+    """
+
+    def __init__(self, session: zenoh.Session, pairs: set[tuple[str, str]] | None = None) -> None:
+        self.pairs: set[tuple[str, str]] = set() if pairs is None else pairs
+        self._lock = threading.Lock()
+        try:
+            self._sub: Any = session.liveliness().declare_subscriber(_ALIVE_EVERY_RUN, self._on_token, history=True)
+        except zenoh.ZError:
+            self._sub = None
+
+    def _on_token(self, sample: zenoh.Sample) -> None:
+        pair = _run_and_name(str(sample.key_expr))
+        if pair is not None:
+            with self._lock:
+                if sample.kind == zenoh.SampleKind.PUT:
+                    self.pairs.add(pair)
+                else:
+                    self.pairs.discard(pair)
+
+    def seen(self) -> set[tuple[str, str]]:
+        """A copy of the pairs alive now."""
+        with self._lock:
+            return set(self.pairs)
+
+    def close(self) -> None:
+        if self._sub is not None:
+            self._sub.undeclare()
+            self._sub = None
 
 
 def _run_and_name(key: str) -> tuple[str, str] | None:
