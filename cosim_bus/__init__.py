@@ -8,6 +8,7 @@ This module stays light: importing ``cosim_bus`` (or ``cosim_bus.numerics``) loa
 pydantic nor msgpack.
 """
 
+from ._version import __version__
 from .api import Result, simulate
 from .errors import (
     ConfigError,
@@ -21,11 +22,6 @@ from .errors import (
     TransportError,
 )
 from .subsystem import Description, Input, Inputs, Output, Subsystem
-
-__version__ = "0.1.0"
-
-#: Version of the wire protocol; the handshake refuses a subsystem speaking another one.
-PROTOCOL_VERSION = 2
 
 __all__ = [
     "PROTOCOL_VERSION",
@@ -47,3 +43,12 @@ __all__ = [
     "TransportError",
     "__version__",
 ]
+
+
+def __getattr__(name: str) -> int:
+    # PROTOCOL_VERSION lives with the wire messages (pydantic), which importing the package does not load
+    if name == "PROTOCOL_VERSION":
+        from .protocol.messages import PROTOCOL_VERSION
+
+        return PROTOCOL_VERSION
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -138,12 +138,8 @@ def _load(system: Any, overrides: tuple[str, ...]) -> tuple[str | None, Any]:
     from .config import SystemFile, load_system, parse_system
 
     if isinstance(system, Mapping):
-        raw = copy.deepcopy(dict(system))
-        if raw.get("ssp"):  # relative to the working directory, as the dict's sources are
-            from .ssp import expand_ssp
-
-            raw = expand_ssp(raw, Path.cwd())
-        return None, SystemFile(parse_system(raw, overrides))
+        # an SSP it names, like its sources, is relative to the working directory
+        return None, SystemFile(parse_system(copy.deepcopy(dict(system)), overrides))
     if isinstance(system, str | os.PathLike):
         return os.fspath(system), load_system(system, overrides)
     raise ConfigError(f"system: expected a path to a system file or a dict, got {type(system).__name__}")

@@ -17,7 +17,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from . import __version__
+from ._version import __version__
 from .config import load_system
 from .errors import ConfigError, CosimError, TransportError
 from .runtime.exchange import FaultPolicy

@@ -26,7 +26,6 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from .. import PROTOCOL_VERSION
 from ..subsystem import MAX_INPUT_ORDER  # the most input derivatives a step request carries
 
 __all__ = [
@@ -52,6 +51,9 @@ __all__ = [
     "Reply",
     "Message",
 ]
+
+#: Version of the wire protocol; the handshake refuses a subsystem speaking another one.
+PROTOCOL_VERSION = 2
 
 RunId = Annotated[str, Field(pattern=r"^[A-Za-z0-9_-]{1,64}$")]
 #: A subsystem's (or a run's table entry's) name, and a port's: also what modelling tools write

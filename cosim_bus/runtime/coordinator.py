@@ -19,7 +19,6 @@ from typing import Any, Protocol, cast
 import numpy as np
 from numpy.typing import NDArray
 
-from .. import PROTOCOL_VERSION
 from ..config import SystemConfig
 from ..errors import (
     ConfigError,
@@ -45,6 +44,7 @@ from ..protocol import (
     encode,
     pack,
 )
+from ..protocol.messages import PROTOCOL_VERSION
 from ..transport.base import Transport
 from .coupling import HELD, Coupling, Pass, coupling_problems, make_coupling, sources_that_cannot_repeat, stability_note
 from .exchange import Exchange, FaultPolicy

@@ -19,7 +19,7 @@ from typing import Any
 import msgpack
 import numpy as np
 
-from .. import PROTOCOL_VERSION, __version__
+from .._version import __version__
 from ..errors import ProtocolError
 from ..numerics.chebyshev import fit_adaptive
 from ..protocol import (
@@ -42,6 +42,7 @@ from ..protocol import (
     pack,
 )
 from ..protocol.batch import handle_batch
+from ..protocol.messages import PROTOCOL_VERSION
 from ..subsystem import Description, Inputs, Subsystem
 from .loader import bind_parameters
 

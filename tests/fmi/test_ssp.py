@@ -1,4 +1,4 @@
-"""SSP archives as the structure of a system (cosim_bus.ssp): the tracking system of test_tool_exports.py
+"""SSP archives as the structure of a system (cosim_bus.config.ssp): the tracking system of test_tool_exports.py
 written as an .ssp (its FMUs, connections, a linear transformation and bound parameter values) with a small
 system file for the boundary variable and the constraint gives the same results as the plain system file."""
 

@@ -38,8 +38,8 @@ import zipfile
 from pathlib import Path, PurePosixPath
 from typing import Any
 
-from .errors import ConfigError
-from .protocol.messages import NAME_RE
+from ..errors import ConfigError
+from ..protocol.messages import NAME_RE
 
 __all__ = ["expand_ssp", "SSP_CACHE"]
 
