@@ -68,8 +68,14 @@ def apply_overrides(raw: dict[str, Any], overrides: Iterable[str]) -> list[str]:
                     (", ..." if len(old) > 3 else "") + "]"
                 problems.append(f"--set {key}: {key} is an array of {len(old)}; give the whole array, e.g. "
                                 f"--set {key}={example}")
-            elif isinstance(old, dict) and not isinstance(value, dict):
+            elif isinstance(old, dict) and not isinstance(value, dict) and not _is_input(parts):
                 problems.append(f"--set {key}: {key} is a table; set one of its keys instead")
             else:
                 node[parts[-1]] = value
     return problems
+
+
+def _is_input(parts: list[str]) -> bool:
+    """Whether the key is an input of a subsystem (``subsystem.B.inputs.F``): its source may be a name or a
+    table, so a name may replace a table (``{ from = [...], gain = ... }``) and a table a name."""
+    return len(parts) == 4 and parts[0] == "subsystem" and parts[2] == "inputs"
