@@ -147,22 +147,11 @@ def _load(system: Any, overrides: tuple[str, ...]) -> tuple[str | None, Any]:
 
 def _run(system: Any, out: Path, transport: str, source: str | None, wait: float, timeout: float,
          keep: bool) -> Result:
-    try:
-        if transport == "memory":
-            from .runtime.local import memory_coordinator
+    from .runtime.launch import Where, run_system
 
-            co = memory_coordinator(system)
-            co.handshake()
-            summary = co.run(out)
-        else:
-            from .runtime.distributed import run_embedded
-
-            co, summary = run_embedded(system, out, wait=wait, timeout=timeout)
-    except ConfigError as exc:
-        if source is None or exc.source is not None:
-            raise
-        raise ConfigError(exc.problems, source=source) from None
-    return _result(out, co.plan, summary, out if keep else None)
+    where = Where("memory" if transport == "memory" else "embedded", wait=wait, timeout=timeout)
+    co, summary = run_system(system, out, where, source=source)
+    return _result(out, co.plan if co is not None else None, summary, out if keep else None)
 
 
 def _result(out: Path, plan: Any, summary: RunSummary, kept: Path | None) -> Result:

@@ -143,17 +143,6 @@ def _print_plan(co: Any, cfg: Any) -> None:
         print(f"  {warning}")
 
 
-def _prepare(co: Any, cfg: Any, quiet: bool) -> None:
-    """After the handshake, before step 0: refuse a system with junctions whose ds/dz is singular at the
-    initial point (a ConfigError naming junction and port), then print the plan."""
-    if cfg.junctions:
-        from .runtime.preflight import check_initial_jacobian
-
-        check_initial_jacobian(co)
-    if not quiet:
-        _print_plan(co, cfg)
-
-
 def _some(items: list[str], what: str = "") -> str:
     """A list for one line of output: all of it up to 6 items, else the first three and the last."""
     if len(items) <= 6:
@@ -214,132 +203,102 @@ def _coupling_line(summary: Any) -> str:
     return line
 
 
-def _clear_earlier_run(out: Path) -> list[str]:
-    """Remove what an earlier run left in ``out`` that this one might not write again: its plots and its
-    services' logs (``logs/*.log``). Only in a directory that holds a run (results.csv or summary.json) and
-    only those files: results.csv and summary.json are rewritten by the new run, anything else stays.
-    Returns the files removed, relative to ``out``."""
-    from .plotting import PLOT_FILES
-
-    if not ((out / "results.csv").is_file() or (out / "summary.json").is_file()):
-        return []
-    removed = []
-    logs = out / "logs"
-    for path in [out / name for name in PLOT_FILES] + (sorted(logs.glob("*.log")) if logs.is_dir() else []):
-        if path.is_file():
-            path.unlink()
-            removed.append(path.relative_to(out).as_posix())
-    if logs.is_dir() and not any(logs.iterdir()):
-        logs.rmdir()  # a run with services makes it again
-    return removed
-
-
-def _start_in(out: Path, say: Any) -> None:
-    """Clear ``out`` of an earlier run's plots and logs, saying so."""
-    removed = _clear_earlier_run(out)
-    logs = sum(name.startswith("logs/") for name in removed)
-    items = [name for name in removed if not name.startswith("logs/")]
-    items += [f"logs/ ({logs} file{'s' if logs != 1 else ''})"] if logs else []
-    if items:
-        say(f"  removed from {out}/ what an earlier run left there: {', '.join(items)}")
-
-
 def cmd_run(args: argparse.Namespace) -> int:
-    from .runtime.distributed import Stopped, StopSignals
+    from .runtime.launch import Where
+
+    where = Where("memory" if args.transport == "memory" else "embedded", wait=args.wait, timeout=args.timeout,
+                  faults=FaultPolicy(reconnect=args.reconnect, resume=args.resume_wait),
+                  group_by_source=args.group_by_source)
+    header = (lambda run_id: f"cosim run {args.system}  (transport: memory, run {run_id})") \
+        if where.transport == "memory" else (lambda run_id: f"cosim run {args.system}  (transport: zenoh, one "
+                                                             "process per subsystem)")
+    return _run(args, where, header)
+
+
+def cmd_coordinate(args: argparse.Namespace) -> int:
+    from .runtime.launch import Where
+
+    where = Where("external", wait=args.wait, timeout=args.timeout, bus=_bus(args), run_id=args.run,
+                  faults=FaultPolicy(reconnect=args.reconnect, resume=args.resume_wait),
+                  stop_services=args.stop_services)
+    return _run(args, where, lambda run_id: f"cosim coordinate {args.system}  (run {run_id!r})")
+
+
+def _run(args: argparse.Namespace, where: Any, header: Any) -> int:
+    """``cosim run`` and ``cosim coordinate``: the run's lifecycle (:func:`~cosim_bus.runtime.launch.run_system`)
+    with what it tells printed, a stop signal turned into the exit code 128 + its number."""
+    from .runtime.launch import Hooks, run_system
+    from .runtime.signals import StopSignals
 
     system = load_system(args.system, args.set)
-    cfg = system.config
     out = Path(args.out) if args.out else Path("runs") / Path(args.system).stem
-    progress = _ProgressLine(sys.stderr.isatty() and not args.quiet)
     say = (lambda line: None) if args.quiet else print
-    ready: list[Any] = []  # the coordinator, once it has handshaken, and the results.csv it found
-
-    def on_ready(c: Any) -> None:
-        ready.extend((c, _mtime(out / "results.csv")))
-        _prepare(c, cfg, args.quiet)
-
-    t0 = time.perf_counter()
-    with StopSignals() as signals:
-        try:
-            if args.transport == "memory":
-                from .runtime.local import memory_coordinator
-
-                co = memory_coordinator(system)
-                co.handshake()
-                say(f"cosim run {args.system}  (transport: memory, run {co.run_id})")
-                _start_in(out, say)
-                on_ready(co)
-                summary = co.run(out, progress)
-            else:
-                from .runtime.distributed import run_embedded
-
-                say(f"cosim run {args.system}  (transport: zenoh, one process per subsystem)")
-                _start_in(out, say)
-                faults = FaultPolicy(reconnect=args.reconnect, resume=args.resume_wait)
-                co, summary = run_embedded(system, out, wait=args.wait, timeout=args.timeout, faults=faults,
-                                           progress=progress, group_by_source=args.group_by_source,
-                                           report=say, on_ready=on_ready)
-        except ConfigError as exc:
-            raise ConfigError(exc.problems, source=args.system) from None
-        except Stopped as exc:  # before the run's loop, or after its summary
-            summary = _stopped_outside_the_loop(exc, ready, system, out, args.transport, t0)
+    hooks = Hooks(report=say, started=lambda run_id: say(header(run_id)),
+                  ready=lambda co: None if args.quiet else _print_plan(co, system.config),
+                  progress=_ProgressLine(sys.stderr.isatty() and not args.quiet))
+    tracebacks = _SupplierTracebacks(args.verbose)
+    with StopSignals() as signals, tracebacks:
+        _, summary = run_system(system, out, where, hooks, source=args.system)
         summary = signals.note(summary, out)
     if signals.received:
         return _stopped(summary, out, signals.exit_code)
-    return _finish(summary, out, not args.no_plots)
+    code = _finish(summary, out, not args.no_plots)
+    for line in tracebacks.after(summary, out):
+        print(line)
+    return code
 
 
-def _mtime(path: Path) -> int | None:
-    try:
-        return path.stat().st_mtime_ns
-    except OSError:
-        return None
+class _SupplierTracebacks:
+    """The tracebacks of what a supplier's code raised. In this process (memory), each is printed to stderr
+    with ``--verbose`` and held back otherwise (the failure names the file and line); over zenoh, a service
+    logs it to ``logs/NAME.log``. :meth:`after` says where to find it."""
 
+    def __init__(self, verbose: bool) -> None:
+        import logging
 
-def _stopped_outside_the_loop(exc: Any, ready: list[Any], system: Any, out: Path, transport: str,
-                              t0: float) -> Any:
-    """The summary of a run a signal stopped outside the coordinator's loop (``ready``: the coordinator and
-    the results.csv found after the handshake, if it had handshaken): the one the coordinator wrote if it
-    did, else a new one, with the steps the run's results.csv kept if it had begun one."""
-    import json
-    from dataclasses import fields
+        self.verbose = verbose
+        self.held = 0
+        self._logger = logging.getLogger("cosim_bus.runtime.service")
+        me = self
 
-    from .runtime.results import RunSummary, read_results, write_summary
+        class Handler(logging.Handler):
+            def emit(self, record: logging.LogRecord) -> None:
+                if record.exc_info and not me.verbose:
+                    me.held += 1
+                    return
+                print(logging.Formatter("%(message)s").format(record), file=sys.stderr)
 
-    co, before = ready if ready else (None, None)
-    path, csv = out / "summary.json", out / "results.csv"
-    if co is not None and path.is_file():
+        self._handler = Handler()
+
+    def __enter__(self) -> _SupplierTracebacks:
+        self._logger.addHandler(self._handler)
+        self._logger.propagate = False
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._logger.removeHandler(self._handler)
+        self._logger.propagate = True
+
+    def after(self, summary: Any, out: Path) -> list[str]:
+        """Lines to print after the outcome of a run that failed on an exception of a subsystem."""
+        if summary.status == "completed" or not summary.subsystem or " raised " not in summary.message:
+            return []
+        if self.held:
+            return ["  the whole traceback: the same command with --verbose"]
+        log = out / "logs" / f"{summary.subsystem}.log"
         try:
-            written = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, ValueError):
-            written = {}
-        if isinstance(written, dict) and written.get("run_id") == co.run_id:  # the run had ended (as it says)
-            kinds = {f.name: f.type for f in fields(RunSummary)}
-            values: dict[str, Any] = {k: math.nan if v is None and kinds[k] == "float" else v
-                                      for k, v in written.items() if k in kinds}
-            return RunSummary(**values)
-    cfg = system.config
-    steps = 0
-    if co is not None and _mtime(csv) not in (None, before):  # written since the handshake: this run's
-        try:
-            steps = max(len(read_results(csv)[1]) - 1, 0)
-        except (OSError, ValueError):
-            pass
-    if steps:  # the loop had ended; the coordinator was closing the run
-        message = f"{exc} at step {steps} (t = {steps * cfg.run.dt:.6g} s); results up to there are kept"
-    else:
-        when = "after the handshake" if co is not None else "before the handshake was done"
-        message = f"{exc} before step 0 ({when}); nothing was computed"
-    summary = RunSummary(
-        status="failed", message=message, run_id=co.run_id if co is not None else "", transport=transport,
-        steps=steps, steps_planned=cfg.run.steps, dt=cfg.run.dt, t_end=cfg.run.t_end,
-        t_reached=steps * cfg.run.dt, max_abs_g=math.nan, max_abs_s=math.nan, late_max_abs_g=math.nan,
-        late_max_abs_s=math.nan, converged=False, tol=cfg.run.tol, final_z={}, index={},
-        wall_s=time.perf_counter() - t0, loop_s=0.0, steps_per_s=math.nan, round_trips=0,
-        round_trips_per_step=0.0, failed_step=steps, config=cfg.model_dump(mode="json", by_alias=True))
-    out.mkdir(parents=True, exist_ok=True)
-    write_summary(path, summary)
-    return summary
+            text = log.read_text(encoding="utf-8", errors="replace")
+        except OSError:
+            return []
+        start = text.rfind("Traceback (most recent call last):")
+        if start < 0:
+            return []
+        if not self.verbose:
+            return [f"  the whole traceback: {log}"]
+        lines = text[start:].splitlines()
+        # the frames are indented; the exception's own line ends it
+        end = next((i for i, line in enumerate(lines[1:], 1) if line and not line[0].isspace()), len(lines) - 1)
+        return [f"  the traceback, from {log}:", *("    " + line for line in lines[:end + 1])]
 
 
 def _stopped(summary: Any, out: Path, code: int) -> int:
@@ -349,37 +308,6 @@ def _stopped(summary: Any, out: Path, code: int) -> int:
     else:
         print(f"{summary.status}: {summary.message}\n  summary in {out}/summary.json")
     return code
-
-
-def cmd_coordinate(args: argparse.Namespace) -> int:
-    from .runtime.distributed import Stopped, StopSignals, coordinate
-
-    system = load_system(args.system, args.set)
-    out = Path(args.out) if args.out else Path("runs") / Path(args.system).stem
-    say = (lambda line: None) if args.quiet else print
-    say(f"cosim coordinate {args.system}  (run {args.run!r})")
-    _start_in(out, say)
-    ready: list[Any] = []
-
-    def on_ready(c: Any) -> None:
-        ready.extend((c, _mtime(out / "results.csv")))
-        _prepare(c, system.config, args.quiet)
-
-    t0 = time.perf_counter()
-    with StopSignals() as signals:
-        try:
-            _, summary = coordinate(system, _bus(args), args.run, out, wait=args.wait, timeout=args.timeout,
-                                     faults=FaultPolicy(reconnect=args.reconnect, resume=args.resume_wait),
-                                     progress=_ProgressLine(sys.stderr.isatty() and not args.quiet), report=say,
-                                     stop_services=args.stop_services, on_ready=on_ready)
-        except ConfigError as exc:
-            raise ConfigError(exc.problems, source=args.system) from None
-        except Stopped as exc:
-            summary = _stopped_outside_the_loop(exc, ready, system, out, "zenoh", t0)
-        summary = signals.note(summary, out)
-    if signals.received:
-        return _stopped(summary, out, signals.exit_code)
-    return _finish(summary, out, not args.no_plots)
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
@@ -393,7 +321,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
 def cmd_router(args: argparse.Namespace) -> int:
     import threading
 
-    from .runtime.distributed import on_stop_signals
+    from .runtime.signals import on_stop_signals
     from .transport.zenoh_bus import open_session
 
     if not args.listen and not args.config:
@@ -412,7 +340,8 @@ def cmd_router(args: argparse.Namespace) -> int:
 def cmd_watch(args: argparse.Namespace) -> int:
     import threading
 
-    from .runtime.distributed import Reachability, on_stop_signals
+    from .runtime.distributed import Reachability
+    from .runtime.signals import on_stop_signals
     from .transport.zenoh_bus import AliveEverywhere, open_session, watch_run
 
     stop = threading.Event()
@@ -624,6 +553,9 @@ def build_parser() -> argparse.ArgumentParser:
                             "applies (repeatable)")
         p.add_argument("--no-plots", action="store_true", help="write no PNG plots")
         p.add_argument("-q", "--quiet", action="store_true", help="print only the outcome")
+        p.add_argument("-v", "--verbose", action="store_true",
+                       help="print the whole traceback of an exception a subsystem raised (by default the "
+                            "failure names the file and line; over zenoh the traceback is in logs/NAME.log)")
         p.add_argument("--wait", type=float, default=30.0, metavar="S",
                        help="seconds to wait for the subsystems to appear (default 30)")
         p.add_argument("--timeout", type=float, default=2.0, metavar="S",
@@ -653,8 +585,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("serve", help="serve a subsystem class on the bus (a supplier runs this)")
     p.add_argument("target", metavar="TARGET",
-                   help="path/to/file.py:Class, package.module:Class or path/to/part.fmu (an FMI 2.0 Model "
-                        "Exchange FMU)")
+                   help="path/to/file.py:Class, package.module:Class or path/to/part.fmu (an FMU of FMI 2.0 "
+                        "or 3.0, Model Exchange or Co-Simulation)")
     p.add_argument("--name", required=True, action="append", metavar="NAME",
                    help="the subsystem's name in the system file; repeat it to serve several instances of the "
                         "class from this one process (the coordinator then sends their step requests in one query)")

@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
-from .runtime.results import read_results
+from .runtime.results import PLOT_FILES, read_results
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -34,8 +34,6 @@ if TYPE_CHECKING:
 __all__ = ["PLOT_FILES", "MAX_SERIES", "HEAD", "TAIL", "RunData", "load_run", "column_units", "build_figures",
            "save_figures", "plot_run"]
 
-#: the files :func:`plot_run` writes into a run directory
-PLOT_FILES = ("z.png", "s.png", "g.png", "outputs.png")
 
 #: a panel with more series than this draws their envelope and names only some of them
 MAX_SERIES = 8

@@ -104,6 +104,7 @@ class Coordinator:
         self.plan: Plan | None = None
         self.descriptions: dict[str, DescribeReply] = self.exchange.descriptions
         self.coupling: Coupling | None = None
+        self.summary: RunSummary | None = None  # once the run has ended: what summary.json holds
 
     def _units(self) -> dict[str, str]:
         """The unit of each results column that has one: boundary variables from the system file, outputs from
@@ -336,6 +337,7 @@ class Coordinator:
             config=self.config.model_dump(mode="json", by_alias=True),
         )
         write_summary(out_dir / "summary.json", summary)
+        self.summary = summary
         if monitor is not None:
             monitor.status({"run_id": self.run_id, "status": status, "step": done, "steps_planned": N,
                             "message": message, "late_max_abs_g": _finite_or_none(stats.late_g),

@@ -207,7 +207,8 @@ class Exchange:
             raise SubsystemError(f"subsystem {name} sent an unreadable {phase} reply: {exc}",
                                  subsystem=name, step=step, code="malformed") from exc
         if isinstance(msg, ErrorReply):
-            raise SubsystemError(f"subsystem {name} refused the {phase} request: {msg.message}",
+            what = "failed on the" if msg.code == "subsystem_exception" else "refused the"
+            raise SubsystemError(f"subsystem {name} {what} {phase} request: {msg.message}",
                                  subsystem=name, step=step, code=msg.code)
         got = msg.step if hasattr(msg, "step") else getattr(msg, "state", None)
         if msg.run_id != self.run_id or (step is not None and got is not None and got != step):

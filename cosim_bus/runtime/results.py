@@ -14,7 +14,10 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-__all__ = ["ResultsWriter", "RunSummary", "write_summary", "read_results"]
+__all__ = ["ResultsWriter", "RunSummary", "write_summary", "read_results", "PLOT_FILES"]
+
+#: the plots a run directory holds beside results.csv and summary.json (drawn by cosim_bus.plotting)
+PLOT_FILES = ("z.png", "s.png", "g.png", "outputs.png")
 
 
 class ResultsWriter:

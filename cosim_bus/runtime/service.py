@@ -11,6 +11,7 @@ import contextlib
 import logging
 import math
 import os
+import traceback
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -193,8 +194,17 @@ class SubsystemService:
             return self._error(run_id, step, exc.code, str(exc))
         except Exception as exc:  # the supplier's code failed: report it, keep serving
             log.exception("subsystem %s failed", self.name)
-            return self._error(run_id, step, "subsystem_exception",
-                               f"{self.factory.__name__} raised {type(exc).__name__}: {exc}")
+            return self._error(run_id, step, "subsystem_exception", self._raised(exc))
+
+    def _raised(self, exc: BaseException) -> str:
+        """What the supplier's code raised, and where: the innermost frame of its traceback (the whole
+        traceback goes to this service's log)."""
+        where = ""
+        frames = traceback.extract_tb(exc.__traceback__)
+        if frames:
+            last = frames[-1]
+            where = f" (at {last.filename}:{last.lineno}, in {last.name})"
+        return f"{self.factory.__name__} raised {type(exc).__name__}: {exc}{where}"
 
     def _error(self, run_id: str, step: int | None, code: str, message: str) -> bytes:
         return encode(ErrorReply(run_id=run_id, subsystem=self.name, step=step, code=code, message=message))
@@ -306,8 +316,7 @@ class SubsystemService:
             reply = self._error(req.run_id, req.step, exc.code, str(exc))
         except Exception as exc:
             log.exception("subsystem %s failed after step %d", self.name, req.step)
-            reply = self._error(req.run_id, req.step, "subsystem_exception",
-                                f"{self.factory.__name__} raised {type(exc).__name__}: {exc}")
+            reply = self._error(req.run_id, req.step, "subsystem_exception", self._raised(exc))
         self._last_step = (req.run_id, req.step, req.attempt, reply)
         if self.state_dir is not None:
             self._checkpoint(sub, reply)

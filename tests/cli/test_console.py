@@ -16,6 +16,7 @@ import pytest
 from cosim_bus import cli
 from cosim_bus.cli import build_parser
 from cosim_bus.plotting import PLOT_FILES
+from cosim_bus.runtime.launch import clear_earlier_run
 
 ROOT = Path(__file__).resolve().parents[2]
 FIG6A = ROOT / "examples" / "paper" / "fig6a.toml"
@@ -143,7 +144,7 @@ def test_plots_in_a_directory_without_a_run_are_left_alone(tmp_path):
     (tmp_path / "z.png").write_bytes(b"not cosim's")
     (tmp_path / "logs").mkdir()
     (tmp_path / "logs" / "x.log").write_text("not cosim's")
-    assert cli._clear_earlier_run(tmp_path) == []
+    assert clear_earlier_run(tmp_path) == []
     assert (tmp_path / "z.png").is_file() and (tmp_path / "logs" / "x.log").is_file()
     quiet = cosim("run", str(FIG6A), "--transport", "memory", "--no-plots", "-q", "--set", "run.t_end=0.5",
                   "--out", str(tmp_path))

@@ -14,9 +14,10 @@ from pathlib import Path
 
 import pytest
 
-from cosim_bus import cli
-from cosim_bus.runtime.distributed import Stopped, StopSignals
+from cosim_bus.runtime import launch
+from cosim_bus.runtime.launch import Where
 from cosim_bus.runtime.results import ResultsWriter
+from cosim_bus.runtime.signals import Stopped, StopSignals
 
 from ..conftest import PAPER, paper_system
 
@@ -83,21 +84,22 @@ def test_summaries_name_the_signal(tmp_path):
 
     # outside the loop: the run's own summary if it wrote one, else a new one
     stopped = Stopped(signal.SIGTERM)
-    kept = cli._stopped_outside_the_loop(stopped, [co, None], system, out, "memory", time.perf_counter())
-    assert kept.run_id == co.run_id and kept.message == noted.message
+    kept = launch._stopped_outside_the_loop(stopped, [co, None], system, out, Where("memory"), time.perf_counter())
+    assert kept is co.summary and kept.run_id == co.run_id
     fresh = tmp_path / "fresh"
-    made = cli._stopped_outside_the_loop(stopped, [], system, fresh, "zenoh", time.perf_counter())
-    assert made.status == "failed" and made.steps == 0
+    made = launch._stopped_outside_the_loop(stopped, [], system, fresh, Where("embedded"), time.perf_counter())
+    assert made.status == "failed" and made.steps == 0 and made.transport == "zenoh"
     assert made.message == "stopped by SIGTERM before step 0 (before the handshake was done); nothing was computed"
     assert json.loads((fresh / "summary.json").read_text())["message"] == made.message
     # after the handshake, with rows of this run written (the loop had ended)
     other = memory_coordinator(system)
-    before = cli._mtime(fresh / "results.csv")
+    before = launch._mtime(fresh / "results.csv")
     writer = ResultsWriter(fresh / "results.csv", ["t", "z"])
     for k in range(4):
         writer.write([0.1 * k, 0.0])
     writer.close()
-    late = cli._stopped_outside_the_loop(stopped, [other, before], system, fresh, "memory", time.perf_counter())
+    late = launch._stopped_outside_the_loop(stopped, [other, before], system, fresh, Where("memory"),
+                                            time.perf_counter())
     assert late.steps == 3 and late.message.startswith("stopped by SIGTERM at step 3 (t = 0.3 s)")
 
 
