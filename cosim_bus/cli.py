@@ -129,8 +129,7 @@ def _print_plan(co: Any, cfg: Any) -> None:
     print(f"  {cfg.run.steps} steps of dt = {cfg.run.dt:g} s to t = {cfg.run.t_end:g} s; "
           f"lambda = {c.lam:g}, n = {c.n}, eps0 = {c.eps0:g}, z-query {c.zquery}"
           + (f", coupling {c.coupling} (order {c.coupling_order})" if c.coupling != "hold" else ""))
-    from .runtime.coupling import extrapolation_warning, startup_note
-    from .runtime.zquery import budget_notes
+    from .runtime.diagnostics import budget_notes, extrapolation_warning, startup_note
 
     for line in budget_notes(plan, c, co.descriptions):
         print(f"  {line}")

@@ -28,11 +28,10 @@ __all__ = [
     "multirate_update_scalar",
     "StepRecord",
     "growing",
-    "diagnose",
+    "Causes",
+    "causes",
     "DRIFT_S",
     "drifting",
-    "DriftRow",
-    "drift_advice",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -255,34 +254,22 @@ def growing(history: list[StepRecord], window: int, growth: float, floor: float)
     return rising and recent[-1] > floor and recent[-1] >= growth * max(recent[0], np.finfo(float).tiny)
 
 
-def diagnose(history: list[StepRecord], n: int, eps0: float, lam: float) -> str:
-    """Which parameter to change, by the paper's convergence condition (Eq. 50), from recent steps.
+@dataclass(frozen=True)
+class Causes:
+    """What the last steps of a run show of the paper's convergence condition (Eq. 50), as numbers."""
 
-    Eq. 50 asks, roughly, that n eps0 exceed the drift of s per step (seen as Newton steps cut to eps0)
-    and that the remnant |J^-1 R| stay below eps0 (else the update overshoots where s is nonlinear in z).
-    A small |J| (it scales as lambda^(r-1)) makes both worse.
-    """
+    saturated: float  # mean fraction of the fast iterations cut to eps0
+    remnant: float  # largest remnant |J^-1 R|
+    jacobian: float  # smallest |ds/dz|
+
+
+def causes(history: Sequence[StepRecord], last: int = 20) -> Causes | None:
+    """The :class:`Causes` of the last ``last`` steps (None before any step)."""
     if not history:
-        return ""
-    recent = history[-20:]
-    sat = float(np.mean([h.saturated for h in recent]))
-    rem = max(h.remnant for h in recent)
-    jac = min(h.jacobian for h in recent)
-    advice = []
-    if rem > eps0:
-        advice.append(f"the remnant |J^-1 R| reached {rem:.3g} > eps0 = {eps0:g}: s is too nonlinear in z over one "
-                      "update, so lower eps0 (and raise n to keep n * eps0)")
-    if sat >= 0.5:
-        advice.append(f"{100 * sat:.0f} % of the fast iterations were cut to eps0: z cannot follow the drift of s "
-                      f"with n * eps0 = {n * eps0:g} per step, so raise n (or eps0, if the remnant allows)")
-    if jac < 1e-3:
-        advice.append(f"|ds/dz| fell to {jac:.3g}: with lambda = {lam:g} s barely responds to z, so raise lambda "
-                      "(J scales as lambda^(r-1)) or raise n")
-    if not advice:
-        advice.append(f"no single cause stands out (cut iterations {100 * sat:.0f} %, remnant {rem:.3g}, "
-                      f"|J| {jac:.3g}); check the subsystems' step size and stability")
-    return "; ".join(advice)
-
+        return None
+    recent = list(history)[-last:]
+    return Causes(saturated=float(np.mean([h.saturated for h in recent])),
+                  remnant=max(h.remnant for h in recent), jacobian=min(h.jacobian for h in recent))
 
 
 #: A late max|s| at or below this fraction of ``tol`` is s = 0 to round-off: s has converged.
@@ -296,70 +283,3 @@ def drifting(late_s: float, late_g: float, tol: float) -> bool:
     on rows of index 2 or more (on an index-1 row s is g).
     """
     return (math.isfinite(late_s) and math.isfinite(late_g) and late_s <= DRIFT_S * tol and late_g >= tol)
-
-
-@dataclass(frozen=True)
-class DriftRow:
-    """A constraint row whose late max|g| stayed above tol while s converged."""
-
-    name: str
-    index: int
-    late_g: float
-    sources: tuple[str, ...] = ()  # the sources (subsystems without inputs) whose outputs it holds
-    #: at a junction's equality row that compares efforts or flows: (junction, "momentum" | "displacement",
-    #: the subsystems that decide the common variable), the outputs that would make it drift-free
-    integral: tuple[str, str, tuple[str, ...]] | None = None
-
-
-def _size(r: int) -> tuple[str, str]:
-    """For index r: the sliding variable, and the size of the within-step drift it leaves on g."""
-    if r == 2:
-        return "s = g + lambda g'", "lambda * dt * |g''|"
-    return f"s = (lambda d/dt + 1)^{r - 1} g", f"lambda^{r - 1} * dt * |g^({r})|"
-
-
-def drift_advice(rows: Sequence[DriftRow], late_s: float, tol: float, lam: float, dt: float, coupling: str,
-                 coupling_order: int, sources: Sequence[str] = ()) -> str:
-    """What a completed run whose s converged while |g| did not (:func:`drifting`) shows, and what reduces it.
-
-    With z held over a step, s = 0 is met at the step's ends while g moves within it, as the held z goes stale
-    against what drives g (typically a source that varies in time); s = 0 at the end then leaves |g| of order
-    lambda^(r-1) * dt * |g^(r)|. A smaller dt, a coupling that lets z vary over the step, or (at a junction's
-    equality rows) outputs of the integrals of the compared variable reduce it; the convergence condition
-    (Eq. 50) and the subsystems' stability have nothing to do with it.
-    """
-    worst = max(rows, key=lambda row: row.late_g) if rows else None
-    r = worst.index if worst is not None else 2
-    form, size = _size(r)
-    late_g = worst.late_g if worst is not None else math.nan
-    where = ", ".join(f"{row.name} (index {row.index}" + (f", {row.late_g:.3g}" if len(rows) > 1 else "") + ")"
-                      for row in rows)
-    text = (f"s has converged (late max|s| = {late_s:.3g}: s = 0 at every step's end) but g has not: late max|g| "
-            f"= {late_g:.3g} > tol = {tol:g}" + (f" on {where}" if where else "") + ". ")
-    driving = sorted({name for row in rows for name in row.sources}) or list(sources)
-    by = (f"driven by the time-varying source{'s' if len(driving) > 1 else ''} {', '.join(driving)}" if driving
-          else "driven by what varies within the step")
-    scale = lam ** (r - 1) * dt
-    text += ("That is neither the convergence condition (paper Eq. 50) failing nor the subsystems' stability: "
-             f"it is the within-step drift of g on a row of index {r} {by}. {form} = 0 holds at the step ends "
-             f"while g moves within the step, which leaves |g| of order {size} "
-             f"({'lambda * dt' if r == 2 else f'lambda^{r - 1} * dt'} = {scale:.3g} here). ")
-    cures = ["a smaller dt (|g| in proportion)"]
-    if coupling == "hold":
-        cures.append('coordinator.coupling = "iterate" or "extrapolate" (higher-order coupling: z follows a '
-                     "polynomial over the step instead of being held; docs/algorithm.md, \"Coupling\")")
-    elif coupling == "extrapolate":
-        cures.append('coordinator.coupling = "iterate"' + (" or coupling_order = 2" if coupling_order < 2 else "")
-                     + " (docs/algorithm.md, \"Coupling\")")
-    elif coupling_order < 2:
-        cures.append(f"coordinator.coupling_order = 2 (now {coupling_order}; docs/algorithm.md, \"Coupling\")")
-    for row in rows:
-        if row.integral is not None:
-            junction, kind, providers = row.integral
-            what = "effort" if kind == "momentum" else "flow"
-            cures.append(f"for {row.name}, a {kind} output (the integral of the {what}) named on the bonds of "
-                         f"junction {junction} that decide it ({', '.join(providers)}), so that its equality rows "
-                         "compare integrals (drift-free rows)")
-    shrinks = "with it" if r == 2 else f"as lambda^{r - 1}"
-    cures.append(f"a smaller lambda (|g| in proportion, but ds/dz shrinks {shrinks})")
-    return text + "What reduces it: " + "; ".join(cures[:-1]) + "; or " + cures[-1] + "."

@@ -31,7 +31,7 @@ from ..errors import (
     SubsystemError,
 )
 from ..numerics import fd_steps
-from ..numerics.control import DriftRow, StepRecord, diagnose, drift_advice, drifting, growing
+from ..numerics.control import StepRecord, causes, drifting, growing
 from ..protocol import (
     DescribeReply,
     DescribeRequest,
@@ -46,7 +46,8 @@ from ..protocol import (
 )
 from ..protocol.messages import PROTOCOL_VERSION
 from ..transport.base import Transport
-from .coupling import HELD, Coupling, Pass, coupling_problems, make_coupling, sources_that_cannot_repeat, stability_note
+from .coupling import HELD, Coupling, Pass, coupling_problems, make_coupling, sources_that_cannot_repeat
+from .diagnostics import DriftRow, convergence_advice, drift_advice, stability_note
 from .exchange import Exchange, FaultPolicy
 from .junctions import expand_junctions
 from .plan import Plan, SubsystemPlan, compile_plan
@@ -120,19 +121,13 @@ class Coordinator:
         if c is None or c.name != "extrapolate":
             return ""
         growth = c.defect_growth(self.config.coordinator.diverge_window)
-        return lead + stability_note(self.config.coordinator, self.config.run.dt) + (f"; {growth}" if growth else "")
+        return lead + stability_note(self.config.coordinator, self.config.run.dt, growth)
 
     def _diagnosis(self, loop: _Loop | None) -> str:
         """What to change, by the paper's convergence condition (Eq. 50), from the run's recent steps."""
         co = self.config.coordinator
-        head = f"By the convergence condition (paper Eq. 50) with lambda = {co.lam:g}, n = {co.n}, eps0 = {co.eps0:g}: "
-        unstable = self._unstable(lead="")
-        if unstable:
-            return unstable
-        if loop is None or not loop.history:
-            return head + ("raise n * eps0 if z cannot follow the drift of s, lower eps0 if the remnant |J^-1 R| "
-                           "exceeds eps0, or raise lambda if J is too small")
-        return head + diagnose(loop.history, co.n, co.eps0, co.lam)
+        return self._unstable(lead="") or convergence_advice(causes(loop.history) if loop is not None else None,
+                                                             co.n, co.eps0, co.lam)
 
     def _drift(self, stats: _Stats) -> str:
         """For a completed run whose s converged while |g| did not: the within-step drift of g on rows of

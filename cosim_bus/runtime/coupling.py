@@ -32,7 +32,11 @@ from ..protocol.messages import MAX_ATTEMPTS
 from .plan import Plan, SubsystemPlan
 
 __all__ = ["Pass", "HELD", "Coupling", "Hold", "Extrapolate", "Iterate", "make_coupling", "coupling_problems",
-           "stability_note", "extrapolation_warning", "startup_note", "startup_sweeps", "sources_that_cannot_repeat"]
+           "STABLE_RATIO", "startup_sweeps", "sources_that_cannot_repeat"]
+
+#: lambda / dt at and above which extrapolation of each order kept the paper's cases converging
+#: (examples/paper: fig6c and fig9b with Heun and RK4; docs/algorithm.md, "Coupling", has the table).
+STABLE_RATIO = {1: 2.0, 2: 5.0, 3: 5.0, 4: 5.0}
 
 FloatArray = NDArray[np.float64]
 
@@ -128,14 +132,14 @@ class Coupling:
             return z_k
         return evaluate(z_k, sent.derivatives[:, : self.nz], self.dt)
 
-    def defect_growth(self, window: int) -> str:
-        """How the connection defect grew over the last ``window`` steps (for a diverging run's message); ""
-        when it did not grow (z then ran away at a rate the polynomial foresaw: the defect is not the cause)."""
+    def defect_growth(self, window: int) -> tuple[float, float, int] | None:
+        """How the connection defect grew over the last ``window`` steps: (first, last, steps), for a diverging
+        run's message; None when it did not grow (z then ran away at a rate the polynomial foresaw: the defect
+        is not the cause)."""
         d = self.defects[-window - 1:]
         if len(d) < 2 or not d[-1] > d[0]:
-            return ""
-        return f"the connection defect |z_(k+1) - z given at t_(k+1)| went from {d[0]:.3g} to {d[-1]:.3g} over " \
-               f"the last {len(d) - 1} steps"
+            return None
+        return float(d[0]), float(d[-1]), len(d) - 1
 
 
 class Hold(Coupling):
@@ -356,30 +360,6 @@ def coupling_problems(settings: CoordinatorSettings, plan: Plan,
     return problems
 
 
-#: lambda / dt at and above which extrapolation of each order kept the paper's cases converging
-#: (examples/paper: fig6c and fig9b with Heun and RK4; docs/algorithm.md, "Coupling", has the table).
-STABLE_RATIO = {1: 2.0, 2: 5.0, 3: 5.0, 4: 5.0}
-
-
-def stability_note(settings: CoordinatorSettings, dt: float) -> str:
-    """Why an extrapolated coupling may have diverged: lambda against dt (docs/algorithm.md gives the region)."""
-    ratio = settings.lam / dt
-    need = STABLE_RATIO[settings.coupling_order]
-    return (f"coupling = \"extrapolate\" feeds the connection defect back through its polynomial and was stable "
-            f"on the paper's cases only for lambda >= {need:g} dt at order {settings.coupling_order} (here lambda / "
-            f"dt = {ratio:.3g}; docs/algorithm.md, \"Coupling\"); use coupling = \"iterate\", raise lambda or "
-            "lower dt")
-
-
-def extrapolation_warning(settings: CoordinatorSettings, dt: float) -> str:
-    """A line for the start of a run whose extrapolated coupling lies outside the measured stable region."""
-    if settings.coupling != "extrapolate" or settings.lam / dt >= STABLE_RATIO[settings.coupling_order]:
-        return ""
-    return "warning: " + stability_note(settings, dt)
-
-
-
-
 def startup_sweeps(settings: CoordinatorSettings) -> int:
     """The most sweeps an iterated first step's start-up may take: ``coupling_max_passes``, fewer so that its
     attempts leave the step's plain passes room under the protocol's bound on attempts (0: no start-up)."""
@@ -391,23 +371,3 @@ def sources_that_cannot_repeat(plan: Plan, descriptions: Mapping[str, DescribeRe
     """The subsystems without inputs that cannot repeat steps: a start-up, which steps them again over parts of
     the first step, is not possible with them."""
     return [sp.name for sp in plan.subsystems if not sp.inputs and not descriptions[sp.name].capabilities.repeat]
-
-
-def startup_note(settings: CoordinatorSettings, plan: Plan, descriptions: Mapping[str, DescribeReply]) -> str:
-    """A line for the start of an iterated run of order >= 3 that cannot start up over parts of its first step
-    (a source that cannot repeat steps, or no room for the sweeps under the protocol's attempts): its first
-    step's polynomial is then linear, which caps the scheme's order at 3 ("" when it can start up, and for
-    order 2, third order either way)."""
-    if settings.coupling != "iterate" or settings.coupling_order < 3:
-        return ""
-    stuck = sources_that_cannot_repeat(plan, descriptions)
-    if stuck:
-        why = (f"{'sources' if len(stuck) > 1 else 'source'} {', '.join(stuck)} cannot repeat steps (no save_state / "
-               "restore_state)")
-    elif startup_sweeps(settings) < 1:
-        why = (f"coordinator.coupling_max_passes = {settings.coupling_max_passes} leaves its sweeps no room under "
-               f"the {MAX_ATTEMPTS} attempts a step may take")
-    else:
-        return ""
-    return (f"note: iterate's first step has no start-up over parts of it: {why}; its polynomial is linear, so the "
-            f"scheme is third order at most, whatever coupling_order (docs/algorithm.md, \"Coupling\")")

@@ -25,7 +25,7 @@ from ..protocol import Capabilities, WindowFit
 from ..subsystem import derivative_name
 from .plan import Plan, SubsystemPlan
 
-__all__ = ["stencil", "absorb", "check_finite", "beyond_budget", "box_problems", "budget_notes", "Window",
+__all__ = ["stencil", "absorb", "check_finite", "beyond_budget", "box_problems", "Window",
            "Windows"]
 
 FloatArray = NDArray[np.float64]
@@ -138,39 +138,6 @@ def box_problems(plan: Plan, settings: CoordinatorSettings, descriptions: Mappin
                        f"to {fits / settings.n:.6g} (or n * eps0 to {fits:.6g}), or ask the supplier for a wider "
                        "--max-window")
     return out
-
-
-def budget_notes(plan: Plan, settings: CoordinatorSettings, descriptions: Mapping[str, Any]) -> list[str]:
-    """One line per subsystem whose announced budget shapes the run: queried exactly instead of by windows,
-    or fewer z-queries per step than the exact form's n fast iterations may ask for (with what to change)."""
-    reach = settings.n * settings.eps0
-    lines = []
-    for sp in plan.subsystems:
-        caps = descriptions[sp.name].capabilities
-        if not sp.queried or (caps.max_queries_per_step is None and caps.max_window is None):
-            continue
-        linked = int(np.count_nonzero(np.any(sp.Gy != 0, axis=0)))
-        why = beyond_budget(sp, reach, caps, linked) if settings.zquery == "window" else ""
-        if why:
-            lines.append(f"subsystem {sp.name}: exact z-queries, no windows: {why}")
-        exact = settings.zquery == "exact" or bool(why) or not (1 <= len(sp.fd_columns) + linked <= 8)
-        # an analytic Jacobian counts one z-query per input, as a difference per input would
-        per_point = 1 + len(sp.inputs) if sp.analytic else 1 + 2 * len(sp.fd_columns)
-        cap = caps.max_queries_per_step
-        if exact and cap is not None and (settings.n + 1) * per_point > cap:
-            fits = cap // per_point - 1
-            advice = f"lower coordinator.n to {fits}" if fits >= 1 else "ask its supplier for a larger budget"
-            lines.append(f"subsystem {sp.name} answers {cap} z-queries per step at most, and a step with n = "
-                         f"{settings.n} fast iterations may ask for {(settings.n + 1) * per_point}: if the run "
-                         f"stops over budget, {advice}"
-                         + ("" if sp.analytic else f" (or give it an analytic Jacobian: {1 + len(sp.inputs)} z-queries "
-                                                   "per iteration)"))
-        if settings.coupling == "iterate" and caps.max_queries_per_step is not None and sp.inputs:
-            lines.append(f"subsystem {sp.name} answers {caps.max_queries_per_step} z-queries per step at most, and "
-                         "coupling = \"iterate\" repeats each step (about 3 passes, more in its first step), every "
-                         "pass's z-queries counting against the same step's budget: if the run stops over budget, "
-                         "use coordinator.coupling = \"extrapolate\" or ask its supplier for a larger budget")
-    return lines
 
 
 # |d y^(q) / d theta| at or below this times max(1, |y^(q)|) is round-off of a window series.

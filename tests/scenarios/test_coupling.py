@@ -126,7 +126,7 @@ def test_a_source_that_cannot_repeat_steps_takes_part_in_iterate_without_a_start
                                            "run.t_end=1.0"]), tmp_path / "repeats")
     assert full.status == "completed" and full.coupling_startup_passes > 0
     # the run says before step 0 that its order is capped, and why
-    from cosim_bus.runtime.coupling import startup_note
+    from cosim_bus.runtime.diagnostics import startup_note
 
     for sets, said in (([src], "source src cannot repeat steps"), ([], "")):
         co = memory_coordinator(load_system(system, [*sets, "coordinator.coupling=iterate",

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from cosim_bus.numerics.control import StepRecord, diagnose, growing
+from cosim_bus.numerics.control import Causes, StepRecord, causes, growing
+from cosim_bus.runtime.diagnostics import convergence_advice
 from cosim_bus.runtime.local import run_memory
 from cosim_bus.runtime.results import read_results
 
@@ -23,11 +24,24 @@ def test_growing_needs_a_steady_rise_by_the_factor():
     assert not growing([rec(1e-12 * 2.0**k) for k in range(12)], window=10, growth=100.0, floor=1e-2)
 
 
+def diagnose(history: list[StepRecord], n: int, eps0: float, lam: float) -> str:
+    return convergence_advice(causes(history), n, eps0, lam)
+
+
+def test_the_causes_are_numbers_of_the_last_steps():
+    history = [rec(1.0, saturated=1.0, remnant=5.0, jacobian=1e-6)] + [rec(1.0, saturated=0.5, remnant=0.25,
+                                                                            jacobian=0.5)] * 20
+    assert causes(history) == Causes(saturated=0.5, remnant=0.25, jacobian=0.5)  # the first is 21 steps back
+    assert causes([]) is None
+
+
 def test_diagnose_names_the_parameter():
     assert "raise n" in diagnose([rec(1.0, saturated=1.0)] * 5, n=2, eps0=0.1, lam=0.5)
     assert "lower eps0" in diagnose([rec(1.0, remnant=3.0)] * 5, n=2, eps0=1.0, lam=0.5)
     assert "raise lambda" in diagnose([rec(1.0, jacobian=1e-5)] * 5, n=2, eps0=1.0, lam=0.01)
     assert "no single cause" in diagnose([rec(1.0)] * 5, n=2, eps0=1.0, lam=0.5)
+    assert diagnose([], n=2, eps0=1.0, lam=0.5).startswith(
+        "By the convergence condition (paper Eq. 50) with lambda = 0.5, n = 2, eps0 = 1: raise n * eps0 if")
 
 
 def test_small_lambda_diverges_early_with_a_diagnosis(tmp_path):

@@ -15,7 +15,8 @@ import sys
 import pytest
 
 from cosim_bus.config import load_system
-from cosim_bus.numerics.control import DriftRow, drift_advice, drifting
+from cosim_bus.numerics.control import drifting
+from cosim_bus.runtime.diagnostics import DriftRow, drift_advice
 from cosim_bus.runtime.local import run_memory
 
 from ..conftest import ROOT

@@ -121,8 +121,8 @@ def test_every_pass_of_a_repeated_step_counts_against_the_same_steps_budget():
 
 def test_the_coordinator_says_before_step_0_that_iterate_spends_the_budget_per_pass():
     from cosim_bus.protocol import Capabilities, DescribeReply
+    from cosim_bus.runtime.diagnostics import budget_notes
     from cosim_bus.runtime.plan import compile_plan
-    from cosim_bus.runtime.zquery import budget_notes
 
     system = paper_system("coupling")
     desc = {n: DescribeReply(run_id=RUN, subsystem=n, inputs=[{"name": "u"}], outputs=[{"name": "y", "order": 2}],
