@@ -16,13 +16,13 @@ from numpy.typing import NDArray
 
 from ..config import SystemConfig
 from ..errors import ConfigError, CosimError, SingularJacobianError
-from ..numerics import fd_steps, newton_direction
+from ..numerics import newton_direction
 from ..numerics.junctions import Compiled, format_terms
-from ..protocol import DescribeReply, TopReply, TopRequest, decode, encode
+from ..protocol import DescribeReply
 from .coordinator import Coordinator
 from .junctions import Expansion, expand_junctions
 from .plan import Plan
-from .zquery import absorb, stencil
+from .stepper import Stepper
 
 __all__ = ["initial_jacobian", "check_initial_jacobian", "describe_system", "describe", "render", "singular_culprits"]
 
@@ -30,37 +30,21 @@ FloatArray = NDArray[np.float64]
 
 
 def initial_jacobian(co: Coordinator) -> tuple[FloatArray, FloatArray] | None:
-    """s and J = ds/dz at (x_0, z_0), by one round of z-queries at state 0 (no subsystem is stepped).
+    """s and J = ds/dz at (x_0, z_0), by one round of z-queries at state 0 (no subsystem is stepped): the
+    stepper's own query, before its first step.
 
-    Returns None when a subsystem refuses the query (the run reports that itself).
+    Returns None when no subsystem is queried, or one refuses the query (the run reports that itself).
     """
     plan = co.plan if co.plan is not None else co.handshake()
-    z = plan.z0
-    h = fd_steps(z, co.config.coordinator.fd_step)
-    d = np.concatenate([np.asarray(co.descriptions[sp.name].initial[j], dtype=float)
-                        for sp in plan.subsystems for j in range(len(sp.outputs))] or [np.zeros(0)])
-    off = np.concatenate([[0], np.cumsum(plan.orders)])[:-1].astype(np.intp)
-    y = np.where(plan.orders == 0, 0.0, d[np.where(plan.orders == 0, 0, off)]) if d.size else \
-        np.zeros(len(plan.outputs))
-    requests = {sp.name: encode(TopRequest(run_id=co.run_id, state=0, jacobian=sp.analytic,
-                                           points=stencil(sp, sp.offset + sp.Gz @ z + sp.Gy @ y, h, True)))
-                for sp in plan.subsystems if sp.queried}
-    if not requests:
+    if not any(sp.queried for sp in plan.subsystems):
         return None
-    raw = co.exchange.raw("top", requests)
-    T = np.zeros(len(plan.outputs))
-    dTdz = np.zeros((len(plan.outputs), len(z)))
-    for sp in plan.subsystems:
-        if sp.name not in requests:
-            continue
-        try:
-            rep = decode(raw[sp.name])
-            if not isinstance(rep, TopReply):
-                return None
-            absorb(sp, rep.top, rep.jacobian, True, h, T, dTdz, 0)
-        except CosimError:  # unreadable, refused or malformed: the run reports it itself
-            return None
-    return plan.maps.s(d, T, z), plan.maps.jacobian(dTdz)
+    try:
+        stepper = Stepper(co, plan)
+        dTdz = stepper.query(plan.z0, True, stepper.outputs())
+    except CosimError:  # unreadable, refused or malformed: the run reports it itself
+        return None
+    assert dTdz is not None
+    return plan.maps.s(stepper.d, stepper.T, plan.z0), plan.maps.jacobian(dTdz)
 
 
 def check_initial_jacobian(co: Coordinator) -> FloatArray | None:

@@ -11,7 +11,7 @@ Each form is one class behind one interface, as the coupling forms of :mod:`cosi
 * :class:`ScalarWindowForm`: the window form for one boundary variable with every queried subsystem
   windowed, its fast loop on Python floats.
 
-A form answers two things for the step loop (``runtime/coordinator.py``'s ``_Loop``, which owns the state):
+A form answers two things for the stepper (:class:`~cosim_bus.runtime.stepper.Stepper`, which owns the state):
 :meth:`ZQueryForm.point_b`, the fast iterations after the step replies came (z_(k+1) and the remnant),
 and :meth:`ZQueryForm.values_at`, y^(q) (and its Jacobian) at one trial z. Adding a form is a class here
 and its name in :func:`make_form` and the configuration.
@@ -46,7 +46,8 @@ class SentPass(Protocol):
 
 
 class StepLoop(Protocol):
-    """What a form uses of the step loop (``runtime/coordinator.py``'s ``_Loop``), which owns the state."""
+    """What a form uses of the stepper (:class:`~cosim_bus.runtime.stepper.Stepper`), which owns the state: the
+    state it reads and writes (T and dT/dz at trial points, the windows), and the methods of its interface."""
 
     queried: list[SubsystemPlan]
     early_names: set[str]
@@ -60,19 +61,19 @@ class StepLoop(Protocol):
     s_limit: float
     last_dTdz: FloatArray | None
 
-    def _outputs(self) -> FloatArray: ...
+    def outputs(self) -> FloatArray: ...
 
-    def _query(self, z: FloatArray, jacobian: bool, y: FloatArray, only: list[SubsystemPlan] | None = None,
+    def query(self, z: FloatArray, jacobian: bool, y: FloatArray, only: list[SubsystemPlan] | None = None,
                rewindow: bool = False) -> FloatArray | None: ...
 
-    def _absorb(self, sp: SubsystemPlan, top: list[list[float]], jac: list[list[list[float]]], jacobian: bool,
+    def absorb(self, sp: SubsystemPlan, top: list[list[float]], jac: list[list[list[float]]], jacobian: bool,
                 h: FloatArray, dTdz: FloatArray | None, step: int) -> None: ...
 
-    def _largest_share_of_s(self) -> tuple[str, float]: ...
+    def largest_share_of_s(self) -> tuple[str, float]: ...
 
-    def _fast_loop(self, k: int, run: Callable[[], Any], dTdz: Callable[[], FloatArray]) -> Any: ...
+    def fast_loop(self, k: int, run: Callable[[], Any], dTdz: Callable[[], FloatArray]) -> Any: ...
 
-    def _finish(self, k: int, z: FloatArray, res: Any) -> tuple[FloatArray, float]: ...
+    def finish(self, k: int, z: FloatArray, res: Any) -> tuple[FloatArray, float]: ...
 
 
 class ZQueryForm:
@@ -98,7 +99,7 @@ class ZQueryForm:
         """T (and dT/dz) at z: one exact round trip to every queried subsystem."""
         loop = self.loop
         dTdz = np.zeros((len(loop.T), len(z))) if jacobian else None
-        got = loop._query(z, jacobian, y, list(loop.queried), rewindow=True)
+        got = loop.query(z, jacobian, y, list(loop.queried), rewindow=True)
         if dTdz is not None and got is not None:
             for sp in loop.queried:
                 dTdz[sp.out_slice] = got[sp.out_slice]
@@ -108,7 +109,7 @@ class ZQueryForm:
     def point_b(self, k: int, z: FloatArray, sent: SentPass, replies: dict[str, Any]) -> tuple[FloatArray, float]:
         """The fast iterations of step k from the pass's start ``z``, the step replies in hand."""
         later = self.not_answered(k, z, sent, replies)
-        return self.array_loop(k, z, sent, replies, later, self.loop._outputs())
+        return self.array_loop(k, z, sent, replies, later, self.loop.outputs())
 
     def array_loop(self, k: int, z: FloatArray, sent: SentPass, replies: dict[str, Any], later: list[SubsystemPlan],
                    y_links: FloatArray) -> tuple[FloatArray, float]:
@@ -121,14 +122,14 @@ class ZQueryForm:
         for sp in loop.queried:
             if sp.name in early:
                 rep = replies[sp.name]
-                loop._absorb(sp, rep.top, rep.jacobian, True, sent.h, dTdz, k)
+                loop.absorb(sp, rep.top, rep.jacobian, True, sent.h, dTdz, k)
             elif sp.name not in late_names and not self.from_window(sp, z, dTdz, y_links):
                 late_names.add(sp.name)  # the linked outputs came out beyond the window's reach along them
                 later.append(sp)
         if later:
             if loop.windowed_names:
                 loop.win.fallbacks += 1
-            late = loop._query(z, True, y_links, later, rewindow=True)
+            late = loop.query(z, True, y_links, later, rewindow=True)
             assert late is not None
             for sp in later:
                 dTdz[sp.out_slice] = late[sp.out_slice]
@@ -137,7 +138,7 @@ class ZQueryForm:
         St, Sz = maps.St, maps.Sz
         s = s_free + St @ loop.T + Sz @ z
         if not np.all(np.isfinite(s)) or float(np.max(np.abs(s))) > loop.s_limit:
-            who, share = loop._largest_share_of_s()
+            who, share = loop.largest_share_of_s()
             raise DivergenceError(f"|s| = {float(np.max(np.abs(s))):.3g} at z_k exceeds the bound "
                                   f"{loop.s_limit:g}; the largest share comes from subsystem {who} "
                                   f"({share:.3g})", step=k, subsystem=who)
@@ -150,9 +151,9 @@ class ZQueryForm:
                 loop.last_dTdz = d
             return s_free + St @ loop.T + Sz @ zeta, (maps.jacobian(d) if d is not None else None)
 
-        res = loop._fast_loop(k, lambda: multirate_update(z, s, J, oracle, loop.n, loop.eps0, loop.s_limit),
+        res = loop.fast_loop(k, lambda: multirate_update(z, s, J, oracle, loop.n, loop.eps0, loop.s_limit),
                               lambda: loop.last_dTdz if loop.last_dTdz is not None else dTdz)
-        return loop._finish(k, z, res)
+        return loop.finish(k, z, res)
 
 
 class ExactForm(ZQueryForm):
@@ -184,7 +185,7 @@ class WindowForm(ZQueryForm):
         if exact:
             if loop.win.windows:
                 loop.win.fallbacks += 1
-            got = loop._query(z, jacobian, y, exact, rewindow=True)
+            got = loop.query(z, jacobian, y, exact, rewindow=True)
             if dTdz is not None and got is not None:
                 for sp in exact:
                     dTdz[sp.out_slice] = got[sp.out_slice]
@@ -199,7 +200,7 @@ class ScalarWindowForm(WindowForm):
 
     def point_b(self, k: int, z: FloatArray, sent: SentPass, replies: dict[str, Any]) -> tuple[FloatArray, float]:
         later = self.not_answered(k, z, sent, replies)
-        y_links = self.loop._outputs()
+        y_links = self.loop.outputs()
         if later:
             return self.array_loop(k, z, sent, replies, later, y_links)
         return self.scalar_loop(k, z, y_links)
@@ -216,7 +217,7 @@ class ScalarWindowForm(WindowForm):
         win.scalar_grad = win.scalar_last
         if not math.isfinite(s) or abs(s) > loop.s_limit:
             win.commit_scalar(loop.T)
-            who, share = loop._largest_share_of_s()
+            who, share = loop.largest_share_of_s()
             raise DivergenceError(f"|s| = {abs(s):.3g} at z_k exceeds the bound {loop.s_limit:g}; the largest "
                                   f"share comes from subsystem {who} ({share:.3g})", step=k, subsystem=who)
         free = np.array([s_free])
@@ -243,7 +244,7 @@ class ScalarWindowForm(WindowForm):
             finally:
                 win.commit_scalar(loop.T)  # T at the last trial z, also for the messages of a failure
 
-        return loop._finish(k, z, loop._fast_loop(k, run, lambda: win.scalar_dTdz(len(loop.T))))
+        return loop.finish(k, z, loop.fast_loop(k, run, lambda: win.scalar_dTdz(len(loop.T))))
 
 
 def make_form(loop: StepLoop) -> ZQueryForm:
