@@ -9,8 +9,8 @@ from __future__ import annotations
 import json
 import math
 import os
-from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -72,8 +72,11 @@ def _clean(value: Any) -> Any:
 
 
 @dataclass
-class RunSummary:
-    """What ``summary.json`` holds."""
+class RunSummary(Mapping[str, Any]):
+    """What ``summary.json`` holds, as attributes (``summary.status``) and, read-only, by key
+    (``summary["status"]``, ``"status" in summary``, ``summary.keys()``, ``dict(summary)``): the keys are
+    those of ``summary.json``, in its order, and each value is the attribute's (a NaN where the file has
+    null)."""
 
     status: str  # completed | diverged | failed
     message: str
@@ -113,6 +116,24 @@ class RunSummary:
     subsystem: str | None = None
     units: dict[str, str] = field(default_factory=dict)  # results column -> unit, where the ports declare one
     config: dict[str, Any] = field(default_factory=dict)
+
+    def __getitem__(self, key: str) -> Any:
+        if key not in _KEYS:
+            raise KeyError(f"summary.json has no key {key!r}; its keys are {', '.join(_KEYS)}")
+        return getattr(self, key)
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(_KEYS)
+
+    def __len__(self) -> int:
+        return len(_KEYS)
+
+    def __contains__(self, key: object) -> bool:
+        return isinstance(key, str) and key in _KEYS
+
+
+#: the keys of summary.json (the fields of RunSummary, in their order)
+_KEYS: dict[str, None] = dict.fromkeys(f.name for f in fields(RunSummary))
 
 
 def write_summary(path: Path, summary: RunSummary) -> None:
