@@ -6,6 +6,8 @@ import argparse
 import itertools
 import re
 import shlex
+import subprocess
+import time
 
 import pytest
 
@@ -61,9 +63,9 @@ def test_the_guide_runs_as_shown(procs, pki, tmp_path):
     from ..bus.conftest import free_port, wait_port
 
     port = free_port()
-    files = {"ca.pem": pki.ca.ca, "acl.json5": tmp_path / "acl.json5"}
+    files = {"secrets/ca.pem": pki.ca.ca, "secrets/acl.json5": tmp_path / "acl.json5"}
     for cn in ("router", "A", "B", "coordinator", "ops"):
-        files[f"{cn}.pem"], files[f"{cn}.key"] = pki[cn].cert, pki[cn].key
+        files[f"secrets/{cn}.pem"], files[f"secrets/{cn}.key"] = pki[cn].cert, pki[cn].key
 
     def as_run(command: str, *more: str) -> list[str]:
         words = [str(files.get(w, w)) for w in shlex.split(command)[1:]]
@@ -76,7 +78,7 @@ def test_the_guide_runs_as_shown(procs, pki, tmp_path):
     procs.start(as_run(router), "router")
     wait_port(port)
     serve_b = serve_a.replace("paper_a.py:SubsystemA --name A", "paper_b.py:SubsystemB --name B").replace(
-        "A.pem --tls-key A.key", "B.pem --tls-key B.key")
+        "secrets/A.pem --tls-key secrets/A.key", "secrets/B.pem --tls-key secrets/B.key")
     procs.start(as_run(serve_a), "A")
     procs.start(as_run(serve_b), "B")
     watcher = procs.start(as_run(watch, "--timeout", "60"), "watch")
@@ -93,3 +95,57 @@ def test_the_guide_runs_as_shown(procs, pki, tmp_path):
     advised = cosim(*as_run(coordinate, "--out", str(tmp_path / "near"), *short, "--set", "coordinator.eps0=0.5"))
     assert advised.returncode == 0, advised.stdout + advised.stderr
     assert "subsystem A: exact z-queries, no windows" in advised.stdout
+
+
+def _made_files() -> list[str]:
+    """The files the guide makes and names: the certificates block's keys, requests and certificates, and
+    every file its commands are given or write."""
+    text = DOC.read_text()
+    block = next(b for b in re.findall(r"```sh\n(.*?)```", text, flags=re.S) if "openssl req -x509" in b)
+    folder = re.search(r"^mkdir -p (\S+) .*&& cd \1$", block, flags=re.M)
+    assert folder is not None, "the certificates are made in a folder of their own"
+    ids = {"router", "coordinator", "A", *re.findall(r"issue (\w+)", block)} - {"IDENTITY"}
+    made = [f"{folder.group(1)}/{name}" for name in ("ca.key", "ca.pem", "ca.srl")]
+    made += [f"{folder.group(1)}/{cn}.{ext}" for cn in sorted(ids) for ext in ("key", "csr", "pem")]
+    for command in _commands():
+        words = shlex.split(command)
+        made += [value for flag, value in itertools.pairwise(words)
+                 if flag in ("--tls-ca", "--tls-cert", "--tls-key", "--config", "--out")]
+    return made
+
+
+def test_the_keys_and_certificates_the_guide_makes_stay_out_of_git():
+    """The guide makes its CA, keys and certificates in a folder of their own, which git ignores, and names
+    them there in every command: `git status` offers none of them for a commit."""
+    if subprocess.run(["git", "-C", str(ROOT), "rev-parse"], capture_output=True).returncode != 0:
+        pytest.skip("not a git checkout")
+    made = _made_files()
+    assert "secrets/ca.key" in made and "secrets/A.key" in made and "secrets/acl.json5" in made
+    assert all(f.startswith("secrets/") for f in made), [f for f in made if not f.startswith("secrets/")]
+    probes = [*made, "A.key", "services/router.key", "deploy/ops-key.pem"]  # a key anywhere else too
+    proc = subprocess.run(["git", "-C", str(ROOT), "check-ignore", "--no-index", "--verbose", "--non-matching",
+                           *probes], capture_output=True, text=True)
+    ignored = {line.split("\t")[-1]: not line.startswith("::") for line in proc.stdout.splitlines()}
+    assert [p for p in probes if not ignored.get(p)] == []
+
+
+def test_a_refused_client_keeps_trying_for_router_wait_then_says_what_to_check(procs, pki):
+    """What the guide says of a refused client: it tries again for --router-wait seconds, as for a router
+    that is not there yet, and then exits 1 with what to check; with --router-wait 0 at the first refusal."""
+    from .conftest import start_router
+
+    ident = pki["router"]
+    locator = start_router(procs, "--tls-ca", str(pki.ca.ca), "--tls-cert", str(ident.cert),
+                           "--tls-key", str(ident.key))
+    serve = ("serve", "services/paper_a.py:SubsystemA", "--name", "A", "--run", "refused", "--mode", "client",
+             "--connect", locator, "--tls-ca", str(pki.ca.ca))  # no client certificate for an mTLS router
+    started = time.monotonic()
+    waited = cosim(*serve, "--router-wait", "2")
+    took = time.monotonic() - started
+    assert waited.returncode == 1, waited.stdout + waited.stderr
+    assert f"no router reachable yet at {locator}; retrying for up to 2 s" in waited.stdout
+    assert "if the router requires mutual TLS, give --tls-cert and --tls-key" in waited.stderr
+    assert took > 1.0  # tried again until the last try that fits in the 2 s
+    at_once = cosim(*serve, "--router-wait", "0")
+    assert at_once.returncode == 1 and "retrying" not in at_once.stdout
+    assert "if the router requires mutual TLS, give --tls-cert and --tls-key" in at_once.stderr
