@@ -461,6 +461,23 @@ def access_control(runs: Sequence[str], subsystems: Sequence[str], ids: Identiti
 
 
 def render_json5(section: Mapping[str, Any], comment: str = "") -> str:
-    """A Zenoh JSON5 configuration file holding ``access_control`` (JSON is valid JSON5)."""
-    head = "".join(f"// {line}\n" for line in comment.splitlines())
+    """A Zenoh JSON5 configuration file holding ``access_control`` (JSON is valid JSON5), headed by ``comment``
+    and, when the rules admit watchers, a line naming them (``cosim acl --watcher``)."""
+    lines = comment.splitlines()
+    watchers = _watchers(section)
+    if watchers:
+        lines.append(f"watchers (cosim watch: bcc/status and bcc/row only) = {', '.join(watchers)}")
+    head = "".join(f"// {line}\n" for line in lines)
     return head + json.dumps({"access_control": section}, indent=2) + "\n"
+
+
+def _watchers(section: Mapping[str, Any]) -> list[str]:
+    """The identities of the watchers an ``access_control`` section of :func:`access_control` admits."""
+    policy = next((p for p in section.get("policies", []) if p.get("id") == "watchers"), None)
+    if policy is None:
+        return []
+    found: list[str] = []
+    for subject in section.get("subjects", []):
+        if subject.get("id") in policy.get("subjects", []):
+            found += map(str, subject.get("cert_common_names") or subject.get("usernames") or [])
+    return list(dict.fromkeys(found))

@@ -13,7 +13,7 @@ Rules
    output, its *relative order* q: the first time derivative of the output that depends on the inputs.
    An output that depends on an input directly has q = 0.
 3. **step(t, dt, u) advances the state from t to t + dt**, using any integrator the supplier likes. It is
-   called once per macro step, in order, with t = k dt (or again from a checkpoint, rule 10). It returns
+   called once per macro step, in order, with t = k dt (or again from a checkpoint, rule 9). It returns
    nothing. ``u`` is an :class:`Inputs`: a mapping of the inputs' values at t, held over the step; a class
    that declares ``input_order`` p >= 1 in its description may receive the inputs as polynomials over the
    step instead, and reads them at its integrator's stage times with ``u.at(tau)`` (which gives the held

@@ -149,6 +149,24 @@ def test_cosim_acl_writes_a_router_configuration(tmp_path):
     assert "the system has no subsystem 'C'" in proc.stderr and "expected NAME=ID" in proc.stderr
 
 
+def _header(text: str) -> list[str]:
+    return [line[3:] for line in text.splitlines() if line.startswith("// ")]
+
+
+@pytest.mark.parametrize("by", ["cert", "username", "both"])
+def test_the_header_of_the_rules_names_every_identity_they_admit(tmp_path, by):
+    """The coordinator, each supplier and each watcher: the names to check a refused party against."""
+    out = tmp_path / "acl.json5"
+    proc = cosim("acl", "examples/paper/fig6a.toml", "--run", RUN, "--watcher", "ops", "--watcher", "dash",
+                 "--by", by, "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    head = _header(out.read_text())
+    assert f"access control for the router (by {by}): coordinator = coordinator; A = A, B = B" in head
+    assert "watchers (cosim watch: bcc/status and bcc/row only) = ops, dash" in head
+    alone = cosim("acl", "examples/paper/fig6a.toml", "--run", RUN, "--by", by)
+    assert alone.returncode == 0 and not any("watcher" in line for line in _header(alone.stdout))
+
+
 # -- on a live router -----------------------------------------------------------------------------------
 class Intruder:
     """A session with someone else's certificate that tries everything a reader or impostor would."""
