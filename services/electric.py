@@ -32,7 +32,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from cosim_bus import Description, Inputs, Output, Subsystem
+from cosim_bus import Description, Input, Inputs, Output, Subsystem
 from cosim_bus.integrators import Stepped
 from cosim_bus.subsystem import MAX_INPUT_ORDER
 
@@ -67,7 +67,7 @@ class InductiveBranch(Stepped):
         self._x = np.array([i0, vd0 if diode else 0.0], dtype=float)
 
     def describe(self) -> Description:
-        return Description(inputs=["v"], outputs=[Output("i", 1, "A")], input_order=MAX_INPUT_ORDER)
+        return Description(inputs=[Input("v", "V")], outputs=[Output("i", 1, "A")], input_order=MAX_INPUT_ORDER)
 
     def _rhs(self, x: np.ndarray, v: float) -> np.ndarray:
         i, vd = x
@@ -105,7 +105,7 @@ class CapacitiveBranch(Stepped):
         self._x = np.array([v0], dtype=float)
 
     def describe(self) -> Description:
-        return Description(inputs=["i"], outputs=[Output("v", 0 if self._Rs > 0 else 1, "V")],
+        return Description(inputs=[Input("i", "A")], outputs=[Output("v", 0 if self._Rs > 0 else 1, "V")],
                            input_order=MAX_INPUT_ORDER)
 
     def _rhs(self, x: np.ndarray, i: float) -> np.ndarray:

@@ -28,7 +28,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from cosim_bus import Description, Inputs, Output, Subsystem
+from cosim_bus import Description, Input, Inputs, Output, Subsystem
 from cosim_bus.integrators import get_integrator, substeps
 from cosim_bus.subsystem import MAX_INPUT_ORDER
 
@@ -49,7 +49,7 @@ class _Body(Subsystem):
         self._a0: float | None = None  # end acceleration at F = 0 for the current state (top is affine in F)
 
     def describe(self) -> Description:
-        return Description(inputs=["F"], outputs=[Output("x", 2, "m"), Output("v", 1, "m/s")],
+        return Description(inputs=[Input("F", "N")], outputs=[Output("x", 2, "m"), Output("v", 1, "m/s")],
                            input_order=MAX_INPUT_ORDER)
 
     def _accel(self, t: float, x: np.ndarray, F: float) -> np.ndarray:

@@ -36,7 +36,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from cosim_bus import Description, Inputs, Output
+from cosim_bus import Description, Input, Inputs, Output
 from cosim_bus.integrators import Stepped
 from cosim_bus.subsystem import MAX_INPUT_ORDER
 
@@ -76,7 +76,7 @@ class Evaporator(Stepped):
         self._dp0: float | None = None  # dp/dt at mdot = 0 for the current state
 
     def describe(self) -> Description:
-        return Description(inputs=["mdot"], outputs=[Output("p", 1, "bar")], input_order=MAX_INPUT_ORDER)
+        return Description(inputs=[Input("mdot", "g/s")], outputs=[Output("p", 1, "bar")], input_order=MAX_INPUT_ORDER)
 
     def flows(self, x: np.ndarray) -> tuple[float, float]:
         """(mdot_in, mdot_ev) in g/s at state x."""
@@ -126,7 +126,7 @@ class SuctionLine(Stepped):
         self._dm0: float | None = None
 
     def describe(self) -> Description:
-        return Description(inputs=["p"], outputs=[Output("mdot", 1, "g/s")], input_order=MAX_INPUT_ORDER)
+        return Description(inputs=[Input("p", "bar")], outputs=[Output("mdot", 1, "g/s")], input_order=MAX_INPUT_ORDER)
 
     def _rhs(self, x: np.ndarray, p: float) -> np.ndarray:
         m, pa = x

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -20,7 +21,7 @@ from ..errors import ConfigError
 from ..numerics.junctions import Bond, Compiled, Junction, Port, compile_junctions
 from ..protocol import DescribeReply
 
-__all__ = ["Expansion", "expand_junctions"]
+__all__ = ["Expansion", "expand_junctions", "column_units"]
 
 FloatArray = NDArray[np.float64]
 
@@ -70,6 +71,55 @@ def _declared(spec: JunctionSpec, descriptions: Mapping[str, DescribeReply], pro
     return Junction(spec.name, effort, tuple(bonds), spec.initial, spec.eliminate)
 
 
+def _declared_units(desc: DescribeReply) -> dict[str, str]:
+    """The units a subsystem's description declares, by port (inputs and outputs)."""
+    units = {p.name: p.unit for p in desc.inputs if p.unit}
+    units.update({o.name: o.unit for o in desc.outputs if o.unit})
+    return units
+
+
+def _variable_unit(spec: JunctionSpec, feeds: tuple[str, ...], descriptions: Mapping[str, DescribeReply]) -> str:
+    """The unit of a boundary variable a junction introduces: the one the junction's ports of its kind (the
+    efforts or the flows of the inputs it feeds) declare, inputs or outputs, when they agree; "" otherwise."""
+    roles = {role for ref in feeds for b in spec.bonds for role in ("effort", "flow")
+             if f"{b.subsystem}.{getattr(b, role)}" == ref}
+    if len(roles) != 1:
+        return ""
+    role = roles.pop()
+    units = {u for b in spec.bonds if (u := _declared_units(descriptions[b.subsystem]).get(getattr(b, role) or ""))}
+    return units.pop() if len(units) == 1 else ""
+
+
+def column_units(config: SystemConfig, descriptions: Mapping[str, DescribeReply]) -> dict[str, str]:
+    """The unit of each results.csv column that has one (the ``units`` of summary.json).
+
+    ``z.NAME``: the boundary variable's ``unit`` in the system file; a boundary variable a junction
+    introduces has the unit of the junction's ports of its kind (efforts or flows); one without either has the
+    unit that the inputs it feeds declare, when they agree. ``SUBSYSTEM.PORT``: the unit the output declares.
+    ``g.NAME`` and ``s.NAME``: the unit that all the outputs and boundary variables of the constraint share
+    (s = sum_k C(r-1, k) lambda^k g^(k) has the unit of g).
+    """
+    expanded = expand_junctions(config, descriptions).config
+    units = {f"z.{b.name}": b.unit for b in expanded.boundaries if b.unit}
+    for name, desc in descriptions.items():
+        units.update({f"{name}.{o.name}": o.unit for o in desc.outputs if o.unit})
+    fed: dict[str, set[str]] = {}
+    for s in expanded.subsystems:
+        declared = _declared_units(descriptions[s.name]) if s.name in descriptions else {}
+        for port, link in s.links().items():
+            for src, _ in link.terms():
+                fed.setdefault(src, set()).add(declared.get(port, ""))
+    for b in expanded.boundaries:
+        feeds = fed.get(b.name, set())
+        if f"z.{b.name}" not in units and len(feeds) == 1 and "" not in feeds:
+            units[f"z.{b.name}"] = next(iter(feeds))
+    for c in expanded.constraints:
+        found = {units.get(term) for term in (*c.outputs, *(f"z.{z}" for z in c.boundary))}
+        if len(found) == 1 and None not in found:
+            units[f"g.{c.name}"] = units[f"s.{c.name}"] = cast(str, found.pop())
+    return units
+
+
 def expand_junctions(config: SystemConfig, descriptions: Mapping[str, DescribeReply]) -> Expansion:
     """Compile the junctions of ``config`` with the causality the descriptions give.
 
@@ -101,8 +151,10 @@ def expand_junctions(config: SystemConfig, descriptions: Mapping[str, DescribeRe
                 from_=[src for src, _ in link.terms], gain=[g for _, g in link.terms], offset=0.0)
     subsystems = [s if s.name not in links else s.model_copy(update={"inputs": {**s.inputs, **links[s.name]}})
                   for s in config.subsystems]
-    boundaries = [*config.boundaries, *(BoundarySpec.model_construct(name=v.name, initial=v.initial, unit="")
-                                        for c in compiled for v in c.boundary)]
+    specs = {spec.name: spec for spec in config.junctions}
+    boundaries = [*config.boundaries, *(BoundarySpec.model_construct(
+        name=v.name, initial=v.initial, unit=_variable_unit(specs[c.junction], v.feeds, descriptions))
+        for c in compiled for v in c.boundary)]
     constraints = [*config.constraints, *(ConstraintSpec.model_construct(
         name=r.name, b0=0.0, outputs=dict(r.outputs), boundary=dict(r.boundary)) for c in compiled for r in c.rows)]
     if not boundaries:

@@ -91,7 +91,8 @@ def test_every_axis_is_labelled(m32, refrigeration):
                 assert ax.get_ylabel().strip(), (run, name)
             assert fig.axes[-1].get_xlabel() == "t [s]"
     s = build_figures(refrigeration)["s.png"].axes
-    assert [ax.get_ylabel() for ax in s] == ["s", "log10 |s|"]
+    # s has the unit of its constraint: the run's summary gives it (bar for merge_eq_B, g/s for merge_sum)
+    assert [ax.get_ylabel() for ax in s] == ["s [bar]", "s [g/s]", "log10 |s| (bar)", "log10 |s| (g/s)"]
 
 
 def test_the_units_the_run_declares_reach_the_axes(m32, refrigeration):
@@ -117,7 +118,7 @@ def test_units_in_the_summary_label_the_axes_and_split_the_panels(refrigeration,
     assert [ax.get_ylabel() for ax in figs["z.png"].axes] == ["z [g/s]"]
     g = figs["g.png"].axes                       # a panel per unit, then log10 |g| per unit
     assert [ax.get_ylabel() for ax in g] == ["g [bar]", "g [g/s]", "log10 |g| (bar)", "log10 |g| (g/s)"]
-    assert [legend_labels(ax) for ax in g[:2]] == [["g.merge_eq_B"], ["g.merge_sum"]]
+    assert [legend_labels(ax) for ax in g[:2]] == [["merge_eq_B"], ["merge_sum"]]
     assert [ax.get_ylabel() for ax in figs["s.png"].axes] == ["s", "log10 |s|"]   # no unit given for s
 
 
