@@ -45,7 +45,7 @@ from .service import QueryBudget, SubsystemService
 from .signals import StopSignals, die_with_parent, on_stop_signals
 
 __all__ = ["serve", "coordinate", "run_embedded", "free_port", "DEFAULT_RUN", "Reachability", "router_command",
-           "runs_seen"]
+           "runs_seen", "remove_checkpoints"]
 
 #: The run id services and coordinator use when none is given.
 DEFAULT_RUN = "default"
@@ -368,12 +368,19 @@ def run_embedded(system: SystemFile, out_dir: Path, *, wait: float = 30.0, timeo
     goes to ``out_dir/logs/NAME.log``. With ``group_by_source``, the subsystems of one source share one
     child (``--name A --name B ...``), as a supplier hosting many identical parts would run them. Every
     child is stopped at the end (stop message, then SIGTERM, then SIGKILL), by its PID.
+
+    A child whose class can save and restore its state keeps checkpoints in ``out_dir/state`` (the last three
+    states of each subsystem, ``NAME.RUN.STATE.ckpt``), from which a restarted child resumes the run. They
+    serve only while the run is going: once its children have ended, nothing can resume it, and they are
+    removed (the folder too, when nothing else is in it), as is whatever an earlier run left there.
     """
     for s in system.config.subsystems:  # fail fast, before any process starts
         load_class(s.source, system.base_dir, field=f"subsystem.{s.name}.source")
     out_dir.mkdir(parents=True, exist_ok=True)
     logs = out_dir / "logs"
     logs.mkdir(exist_ok=True)
+    state = out_dir / "state"
+    remove_checkpoints(state)  # an earlier run's: no run resumes from them
     run_id = new_run_id()
     session, locator = _embedded_router()
     bus = BusOptions(mode="router", listen=(locator,))
@@ -412,7 +419,7 @@ def run_embedded(system: SystemFile, out_dir: Path, *, wait: float = 30.0, timeo
             commands[members[0]] = [sys.executable, "-m", "cosim_bus.cli", "serve", target,
                                     *[arg for n in members for arg in ("--name", n)], "--run", run_id,
                                     "--connect", locator, "--mode", child_mode,
-                                    "--state-dir", str((out_dir / "state").resolve()),
+                                    "--state-dir", str(state.resolve()),
                                     "--parent-pid", str(os.getpid())]
             (logs / f"{members[0]}.log").write_bytes(b"")
             start(members[0])
@@ -446,6 +453,26 @@ def run_embedded(system: SystemFile, out_dir: Path, *, wait: float = 30.0, timeo
         with StopSignals.held():
             _reap(children, grace)
             session.close()
+            remove_checkpoints(state)  # the run is over, its services with it: nothing can resume it now
+
+
+def remove_checkpoints(state_dir: Path) -> list[Path]:
+    """Remove the services' checkpoints (``*.ckpt``, and ``*.tmp`` being written) from ``state_dir``, and the
+    folder itself when that leaves it empty. Returns the files removed."""
+    if not state_dir.is_dir():
+        return []
+    removed = []
+    for path in sorted([*state_dir.glob("*.ckpt"), *state_dir.glob("*.tmp")]):
+        try:
+            path.unlink()
+            removed.append(path)
+        except FileNotFoundError:
+            pass
+    try:
+        state_dir.rmdir()
+    except OSError:  # something else is in it
+        pass
+    return removed
 
 
 def _how_it_ended(name: str, children: Sequence[tuple[str, subprocess.Popen[bytes], Path]], when: str = "") -> str:
