@@ -144,16 +144,26 @@ def test_router_gone_fails_cleanly(procs: Processes, tmp_path):
     check_kept_rows(out, summary)
 
 
+def wait_log(procs: Processes, name: str, proc: subprocess.Popen, text: str, timeout: float = 30.0) -> None:
+    """Wait until the log of ``name`` holds ``text``, failing if its process ends first or ``timeout`` passes."""
+    deadline = time.monotonic() + timeout
+    while text not in procs.log(name):
+        assert proc.poll() is None, f"{name} ended (code {proc.returncode}) before saying {text!r}:\n{procs.log(name)}"
+        assert time.monotonic() < deadline, f"no {text!r} in the log of {name} after {timeout:g} s:\n{procs.log(name)}"
+        time.sleep(0.05)
+
+
 def test_service_started_before_its_router_waits(procs: Processes, tmp_path):
     port = free_port()
     router = f"tcp/127.0.0.1:{port}"
     a = procs.start(["serve", "services/paper_a.py:SubsystemA", "--name", "A", "--run", "f4", "--mode", "client",
-                     "--connect", router, "--router-wait", "30"], "A")
-    time.sleep(1.0)
-    assert a.poll() is None  # still trying, not failed
-    assert "no router reachable yet" in procs.log("A")
+                     "--connect", router, "--router-wait", "60"], "A")
+    # it says so once its first attempt failed, however long its start takes: still trying, not failed
+    wait_log(procs, "A", a, "no router reachable yet")
+    assert a.poll() is None
     procs.start(["router", "--listen", router], "router")
     wait_port(port)
+    wait_log(procs, "A", a, "waiting for requests")  # it found the router
     procs.start(["serve", B, "--name", "B", "--run", "f4", "--mode", "client", "--connect", router], "B")
     proc = cosim("coordinate", SYSTEM, "--run", "f4", "--mode", "client", "--connect", router,
                  "--out", str(tmp_path / "out"), "--no-plots", "--stop-services")

@@ -151,13 +151,27 @@ def test_sigterm_before_step_0_writes_the_summary_and_stops_the_children(started
 
 
 def test_sigkill_of_cosim_run_takes_its_services_with_it(started: Started, tmp_path: Path):
-    run, children = long_run(started, tmp_path / "out")
+    out = tmp_path / "out"
+    run, _ = long_run(started, out)
     run.kill()
-    run.wait(5)
-    # their session closes with the router gone (it was the killed process's): allow for a loaded machine
-    assert wait_gone(children, timeout=20.0) == [], "services of a killed cosim run still running"
-    for name in ("A", "B"):  # the parent-death signal is a SIGTERM: they stopped cleanly
-        assert f"cosim serve: {name} stopped after" in (tmp_path / "out" / "logs" / f"{name}.log").read_text()
+    assert run.wait(30) == -signal.SIGKILL
+    # every service process it started, also one it started again (a service whose liveliness lapsed on a
+    # loaded machine is restarted under a new pid, appending to the same log): ended by PID at the end
+    services = sorted({int(pid) for pid in re.findall(r"\(pid (\d+)\)", started.log("run"))})
+    started.children += [pid for pid in services if pid not in started.children]
+    logs = {name: out / "logs" / f"{name}.log" for name in ("A", "B")}
+    # the parent-death signal is a SIGTERM: they stop cleanly, closing their session with the router gone (it
+    # was the killed process's), which takes a while on a loaded machine
+    deadline = time.monotonic() + 30
+    while True:
+        running = [pid for pid in services if not gone(pid)]
+        unclean = [name for name, log in logs.items() if f"cosim serve: {name} stopped after" not in log.read_text()]
+        if not running and not unclean:
+            break
+        assert time.monotonic() < deadline, (
+            f"30 s after cosim run was killed: services {running} still running, {unclean} not stopped cleanly\n"
+            + "\n".join(f"{name}.log:\n{log.read_text()}" for name, log in logs.items()))
+        time.sleep(0.05)
 
 
 def test_serve_with_a_parent_pid_that_is_not_its_parent_refuses(started: Started):

@@ -259,3 +259,34 @@ def test_overrides_reach_a_bond_by_its_subsystem():
     f = S.as_file(S.vector_node(), "junction.n.bond.C2.initial=0.25", "junction.n.bond.1.sign=1")
     bonds = f.config.junctions[0].bonds
     assert bonds[2].initial == 0.25 and bonds[1].subsystem == "C1"
+
+
+def prefixed_nodes(first: str, second: str) -> dict:
+    """The vector node with C2 named C10, bonds C1 and C10 in the order given, and a second node n1 before
+    n when C10 comes first."""
+    caps = {"C1": S.sub("C1", "CapacitiveBranch", G_leak=0.5), "C10": S.sub("C10", "CapacitiveBranch", C=0.5)}
+    bonds = {"C1": S.bond("C1", initial=2 / 3), "C10": S.bond("C10", initial=1 / 3)}
+    n = S.node("n", S.bond("src", None, "i", sign=-1), bonds[first], bonds[second], S.bond("C3"), S.bond("L"))
+    n1 = S.node("n1", S.bond("src2", None, "i", sign=-1), S.bond("L2"), S.bond("L3"))
+    return S.system(
+        [S.sub("src", "CurrentSource"), caps[first], caps[second], S.sub("C3", "CapacitiveBranch", C=2.0),
+         S.sub("L", "InductiveBranch", E=0.5), S.sub("src2", "CurrentSource"), S.sub("L2", "InductiveBranch"),
+         S.sub("L3", "InductiveBranch")],
+        [n1, n] if first == "C10" else [n, n1])
+
+
+@pytest.mark.parametrize("order", [("C10", "C1"), ("C1", "C10")])
+def test_overrides_reach_the_bond_and_the_junction_of_their_whole_name(order):
+    """C1 is not C10 and n is not n1, whichever comes first in the file."""
+    raw = prefixed_nodes(*order)
+    initial, capacitance = {"C1": 2 / 3, "C10": 1 / 3}, {"C1": None, "C10": 0.5}
+    for name, other in (("C1", "C10"), ("C10", "C1")):
+        f = S.as_file(raw, f"junction.n.bond.{name}.initial=0.25", f"subsystem.{name}.parameters.C=3.0",
+                      "junction.n.initial=0.5", "junction.n1.initial=0.125")
+        junctions = {j.name: j for j in f.config.junctions}
+        bonds = {b.subsystem: b for b in junctions["n"].bonds}
+        assert (bonds[name].initial, bonds[other].initial) == (0.25, initial[other]), (name, order)
+        assert f.config.subsystem(name).parameters["C"] == 3.0, (name, order)
+        assert f.config.subsystem(other).parameters.get("C") == capacitance[other], (name, order)
+        assert (junctions["n"].initial, junctions["n1"].initial) == (0.5, 0.125), order
+        assert [b.subsystem for b in junctions["n"].bonds][1:3] == list(order)

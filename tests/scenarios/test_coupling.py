@@ -244,3 +244,22 @@ def test_the_readme_shows_what_the_coupling_example_prints(tmp_path):
     for line in proc.stdout.splitlines():
         if line.startswith(("  coupling iterate", "  converged")):
             assert line in readme, line
+
+
+def test_coupling_tol_sets_how_far_iterate_takes_each_step(tmp_path):
+    """A looser coupling_tol stops iterating sooner (fewer passes per step) and leaves each kept pass's defect
+    within it; a tighter one takes more passes and comes closer to the iteration's fixed point (the run with
+    coupling_tol = 1e-12)."""
+    runs = {}
+    for tol in (1e-2, 1e-4, 1e-6, 1e-12):
+        out = tmp_path / f"tol_{tol:g}"
+        s = run_memory(paper_system("coupling", f"coordinator.coupling_tol={tol!r}", "run.t_end=3"), out)
+        assert s.status == "completed" and s.coupling_unconverged_steps == 0, (tol, s.message)
+        assert s.config["coordinator"]["coupling_tol"] == tol
+        assert s.coupling_max_defect <= tol, tol  # |z| < 1 here: the tolerance is absolute
+        runs[tol] = s, columns(out)
+    ref = runs[1e-12][1]
+    passes = [s.coupling_passes_per_step for s, _ in runs.values()]
+    gaps = [float(np.max(np.abs(c["z.z"] - ref["z.z"]))) for _, c in list(runs.values())[:-1]]
+    assert passes == sorted(passes) and len(set(passes)) == len(passes), passes  # observed 1.17, 2.13, 3.5, 4.43
+    assert gaps == sorted(gaps, reverse=True) and gaps[-1] < 1e-8 < 1e-4 < gaps[0], gaps  # 8e-4, 1.4e-5, 6.7e-10

@@ -10,6 +10,7 @@ at most 100,000 values per subsystem.
 from __future__ import annotations
 
 import copy
+import json
 import subprocess
 import sys
 import tomllib
@@ -19,6 +20,7 @@ import pytest
 
 from cosim_bus.config import MAX_DEPTH, MAX_FILE_BYTES, MAX_PARAMETER_VALUES, load_system, parse_system
 from cosim_bus.errors import ConfigError
+from cosim_bus.runtime.results import read_results
 
 from ..conftest import ROOT, SERVICES
 
@@ -311,3 +313,72 @@ def test_set_of_an_array_asks_for_the_whole_array_and_null_removes_a_key():
     system = load_system(vector, ["junction.node.eliminate=true", "junction.node.bond.C3.initial=null"])
     bond = next(b for j in system.config.junctions for b in j.bonds if b.subsystem == "C3")
     assert bond.initial is None
+
+
+# -- overrides choose an entry by its whole name ------------------------------------------------------
+def two_names(first: str, second: str) -> str:
+    """Fig. 6 (a) with its subsystems named ``first`` (A's class, x0 = [1, 1, 1]) and ``second`` (B's class,
+    x0 = [-1, -1, -1]), in that order."""
+    return f"""
+[run]
+dt = 0.1
+t_end = 0.3
+
+[[subsystem]]
+name = "{first}"
+source = "{PAPER_A}"
+parameters = {{ fct = "tan", x0 = [1.0, 1.0, 1.0], integrator = "euler" }}
+inputs = {{ u = "z" }}
+
+[[subsystem]]
+name = "{second}"
+source = "{PAPER_B}"
+parameters = {{ x0 = [-1.0, -1.0, -1.0], integrator = "euler" }}
+inputs = {{ u = "z" }}
+
+[[boundary]]
+name = "z"
+initial = 1.0
+
+[[constraint]]
+name = "g"
+outputs = {{ "{first}.y" = 1.0, "{second}.y" = 1.0 }}
+"""
+
+
+@pytest.mark.parametrize(("first", "second"), [("AB", "A"), ("A", "AB")])
+def test_an_override_changes_the_entry_of_its_name_and_not_one_whose_name_it_begins(first, second):
+    raw = tomllib.loads(two_names(first, second))
+    x0 = {first: [1.0, 1.0, 1.0], second: [-1.0, -1.0, -1.0]}
+    for name, other in (("A", "AB"), ("AB", "A")):
+        config = parse_system(copy.deepcopy(raw), [f"subsystem.{name}.parameters.x0=[5.0, 6.0, 7.0]"])
+        assert config.subsystem(name).parameters["x0"] == [5.0, 6.0, 7.0], (name, first)
+        assert config.subsystem(other).parameters["x0"] == x0[other], (name, first)
+        assert [s.name for s in config.subsystems] == [first, second]
+    with pytest.raises(ConfigError) as info:
+        parse_system(copy.deepcopy(raw), ["subsystem.ABC.parameters.fct=atan"])
+    assert info.value.problems == [f"--set subsystem.ABC.parameters.fct: no [[subsystem]] named 'ABC' "
+                                   f"(have: {first}, {second})"]
+
+
+@pytest.mark.parametrize(("first", "second"), [("AB", "A"), ("A", "AB")])
+def test_load_system_applies_an_override_to_the_entry_of_its_name(tmp_path, first, second):
+    system = load_system(write(tmp_path, two_names(first, second)),
+                         ["subsystem.A.parameters.fct=atan", "subsystem.AB.parameters.integrator=rk4"])
+    params = {s.name: s.parameters for s in system.config.subsystems}
+    assert (params["A"].get("fct"), params["A"]["integrator"]) == ("atan", "euler")
+    assert (params["AB"].get("fct"), params["AB"]["integrator"]) == ("tan" if first == "AB" else None, "rk4")
+
+
+@pytest.mark.parametrize(("first", "second"), [("AB", "A"), ("A", "AB")])
+def test_cosim_run_sets_the_subsystems_of_the_names_given(tmp_path, out, first, second):
+    """The values set reach the subsystems of those names: A.y and AB.y start at their x0[0]."""
+    proc = run(write(tmp_path, two_names(first, second)), out, "--set", "subsystem.A.parameters.x0=[-0.25, 0.0, 0.0]",
+               "--set", "subsystem.AB.parameters.x0=[0.75, 0.0, 0.0]")
+    assert proc.returncode == 0, proc.stderr
+    header, rows = read_results(out / "results.csv")
+    start = dict(zip(header, rows[0]))
+    assert (start["A.y"], start["AB.y"]) == (-0.25, 0.75)
+    resolved = {s["name"]: s["parameters"]["x0"] for s in json.loads((out / "summary.json").read_text())[
+        "config"]["subsystem"]}
+    assert resolved == {"A": [-0.25, 0.0, 0.0], "AB": [0.75, 0.0, 0.0]}

@@ -134,6 +134,51 @@ def test_a_policy_holds_its_own_rules_only():
     assert keys.sub_key(RUN, "A-2", "step") in _allowed(section, "supplier-A-2")[("egress", "query")]
 
 
+
+def _own_keys(name: str) -> set[str]:
+    """The keys a supplier serving subsystem ``name`` alone may use."""
+    return {*(keys.sub_key(RUN, name, p) for p in keys.PHASES), keys.sub_batch(RUN, name), keys.sub_alive(RUN, name),
+            keys.sub_out(RUN, name), keys.ctl_stop(RUN)}
+
+
+@pytest.mark.parametrize("names", [["A-2", "A"], ["A-20", "A-2", "A", "B"], ["A", "A-2", "A-20"], ["b", "a-b", "a"]])
+def test_each_supplier_gets_its_own_rules_whatever_the_order_and_the_names(names):
+    """A supplier's policy holds the rules of its own subsystem only, also when a subsystem whose name begins
+    with its name comes before it: the same rules as in a system of that subsystem alone."""
+    section = access_control([RUN], names, Identities())
+    rules = {r["id"]: r for r in section["rules"]}
+    for name in names:
+        sid = f"supplier-{name}"
+        (policy,) = [p for p in section["policies"] if p["id"] == sid]
+        assert policy["subjects"] == [sid]
+        alone = access_control([RUN], [name], Identities())
+        (own,) = [p for p in alone["policies"] if p["id"] == sid]
+        assert sorted(policy["rules"]) == sorted(own["rules"]), name
+        assert all(rules[r]["id"].startswith(f"{sid}-") for r in policy["rules"])
+        allowed = _allowed(section, sid)
+        assert allowed == _allowed(alone, sid), name
+        assert set().union(*allowed.values()) == _own_keys(name), name
+
+
+def test_cosim_acl_gives_each_supplier_its_own_rules(tmp_path):
+    """`cosim acl` of a system whose subsystem A-2 comes before A: each supplier reaches its own keys only."""
+    system = (ROOT / "examples" / "paper" / "fig6a.toml").read_text()
+    system = system.replace('name = "A"', 'name = "A-2"').replace('name = "B"', 'name = "A"')
+    system = system.replace('"A.y"', '"A-2.y"').replace('"B.y"', '"A.y"').replace("../../services", f"{ROOT}/services")
+    path = tmp_path / "prefixed.toml"
+    path.write_text(system)
+    out = tmp_path / "acl.json5"
+    proc = cosim("acl", str(path), "--run", RUN, "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert "A-2 = A-2, A = A" in proc.stdout
+    section = _load_json5(out.read_text())["access_control"]
+    assert [p["id"] for p in section["policies"]] == ["supplier-A-2", "supplier-A", "coordinator"]
+    for name in ("A-2", "A"):
+        allowed = _allowed(section, f"supplier-{name}")
+        assert set().union(*allowed.values()) == _own_keys(name), name
+        assert allowed[("egress", "query")] == {*(keys.sub_key(RUN, name, p) for p in keys.PHASES),
+                                                keys.sub_batch(RUN, name)}
+
 def test_cosim_acl_writes_a_router_configuration(tmp_path):
     out = tmp_path / "acl.json5"
     proc = cosim("acl", "examples/paper/fig6a.toml", "--run", RUN, "--supplier", "A=supplier-a", "--watcher", "ops",
