@@ -110,16 +110,15 @@ def _budget(args: argparse.Namespace) -> QueryBudget:
     return QueryBudget(max_queries_per_step=args.max_queries_per_step, max_window=args.max_window)
 
 
-def _print_plan(co: Any, cfg: Any) -> None:
-    plan = co.plan
+def _print_plan(co: Any) -> None:
+    """What a run is about to do, from its coordinator after the handshake (its plan and settings)."""
+    plan, cfg = co.plan, co.config
     for s in cfg.subsystems:
         d = co.descriptions[s.name]
         outs = ", ".join(f"{o.name} (q={o.order})" for o in d.outputs)
         print(f"  subsystem {s.name}: {s.source}; outputs {outs}")
     if cfg.junctions:
-        from .runtime.junctions import expand_junctions
-
-        for j in expand_junctions(cfg, co.descriptions).compiled:
+        for j in plan.expansion.compiled:
             who = f"; {', '.join(j.providers)} decide{'s' if len(j.providers) == 1 else ''} its common variable" \
                 if j.providers else ""
             print(f"  junction {j.junction} ({j.kind}): {j.case}{who}")
@@ -233,7 +232,7 @@ def _run(args: argparse.Namespace, where: Any, header: Any) -> int:
     out = Path(args.out) if args.out else Path("runs") / Path(args.system).stem
     say = (lambda line: None) if args.quiet else print
     hooks = Hooks(report=say, started=lambda run_id: say(header(run_id)),
-                  ready=lambda co: None if args.quiet else _print_plan(co, system.config),
+                  ready=lambda co: None if args.quiet else _print_plan(co),
                   progress=_ProgressLine(sys.stderr.isatty() and not args.quiet))
     tracebacks = _SupplierTracebacks(args.verbose)
     with StopSignals() as signals, tracebacks:

@@ -3,9 +3,10 @@
 The package, one file a task: :mod:`.schema` (the tables as pydantic models, and the bounds),
 :mod:`.reading` (a file's bytes to a dict), :mod:`.ssp` (an SSP archive's components and connections as
 subsystems and links), :mod:`.overrides` (``--set``), :mod:`.values` (what cannot be held or sent),
-:mod:`.checks` (problems across tables) and :mod:`.explain` (every problem at once, in the file's words).
-:func:`load_system` and :func:`parse_system` are the entry points; the runtime receives a
-:class:`SystemFile`.
+:mod:`.checks` (problems across tables), :mod:`.explain` (every problem at once, in the file's words) and
+:mod:`.resolved` (the frozen settings the runtime uses, :func:`resolve`). :func:`load_system` and
+:func:`parse_system` are the entry points; the runtime receives a :class:`SystemFile` and reads its
+``settings``.
 
 ::
 
@@ -57,6 +58,7 @@ from .checks import cross_check
 from .explain import cross_check_salvaged, explain
 from .overrides import apply_overrides
 from .reading import loads, read_text
+from .resolved import Settings, resolve
 from .schema import (
     MAX_DEPTH,
     MAX_FILE_BYTES,
@@ -85,6 +87,8 @@ __all__ = [
     "JunctionSpec",
     "SystemConfig",
     "SystemFile",
+    "Settings",
+    "resolve",
     "load_system",
     "parse_system",
     "apply_overrides",

@@ -6,13 +6,17 @@ are stated here, where the fields that describe them are; :mod:`.reading` and :m
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
 from ..protocol.codec import MAX_MESSAGE_BYTES
+
+if TYPE_CHECKING:
+    from .resolved import Settings
 
 __all__ = [
     "RunSettings",
@@ -207,6 +211,13 @@ class SystemFile:
     @property
     def base_dir(self) -> Path:
         return self.path.parent if self.path is not None else Path.cwd()
+
+    @functools.cached_property
+    def settings(self) -> Settings:
+        """The system resolved into the frozen settings the runtime uses (once)."""
+        from .resolved import resolve
+
+        return resolve(self.config)
 
 
 

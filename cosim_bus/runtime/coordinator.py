@@ -18,7 +18,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from ..config import SystemConfig
+from ..config.resolved import Settings
 from ..errors import (
     ConfigError,
     CosimError,
@@ -41,7 +41,7 @@ from ..transport.base import Transport
 from .coupling import Coupling, coupling_problems, make_coupling, sources_that_cannot_repeat
 from .diagnostics import DriftRow, convergence_advice, drift_advice, stability_note
 from .exchange import Exchange, FaultPolicy
-from .junctions import column_units, expand_junctions
+from .junctions import column_units
 from .plan import Plan, compile_plan
 from .results import ResultsWriter, RunSummary, write_summary
 from .stepper import Stepper
@@ -83,7 +83,7 @@ class Coordinator:
         Recorded in the summary.
     """
 
-    def __init__(self, config: SystemConfig, transport: Transport, run_id: str | None = None,
+    def __init__(self, config: Settings, transport: Transport, run_id: str | None = None,
                  transport_name: str = "memory", faults: FaultPolicy | None = None,
                  report: Callable[[str], None] | None = None, restart: Callable[[str], None] | None = None
                  ) -> None:
@@ -93,7 +93,7 @@ class Coordinator:
         self.report = report or (lambda line: None)
         #: Every message to the subsystems goes through it (``restart``: starts a lost one's process again).
         self.exchange = Exchange(transport, self.run_id, faults, self.report, restart)
-        self.exchange.parameters = {s.name: s.parameters for s in config.subsystems}
+        self.exchange.parameters = {s.name: dict(s.parameters) for s in config.subsystems}
         self.plan: Plan | None = None
         self.descriptions: dict[str, DescribeReply] = self.exchange.descriptions
         self.coupling: Coupling | None = None
@@ -102,7 +102,8 @@ class Coordinator:
     def _units(self) -> dict[str, str]:
         """The unit of each results column that has one (``junctions.column_units``): boundary variables from the
         system file or their junction's ports, outputs from the subsystems' descriptions, g and s from both."""
-        return column_units(self.config, self.descriptions)
+        assert self.plan is not None
+        return column_units(self.plan.expansion, self.descriptions)
 
     def _unstable(self, lead: str = ". ") -> str:
         """For a run with an extrapolated coupling that diverged: why (lambda against dt, the defect's growth)."""
@@ -124,7 +125,7 @@ class Coordinator:
         run, co, plan = self.config.run, self.config.coordinator, self.plan
         if plan is None or not drifting(stats.late_s, stats.late_g, run.tol):
             return ""
-        expansion = expand_junctions(self.config, self.descriptions)
+        expansion = plan.expansion
         origin = expansion.origin()
         outputs = {c.name: c.outputs for c in expansion.config.constraints}
         sources = [n for n, d in self.descriptions.items() if not d.inputs]
@@ -162,7 +163,7 @@ class Coordinator:
         ConfigError
             Naming each subsystem whose reply does not fit the system file, before any step runs.
         """
-        requests = {s.name: DescribeRequest(run_id=self.run_id, subsystem=s.name, parameters=s.parameters)
+        requests = {s.name: DescribeRequest(run_id=self.run_id, subsystem=s.name, parameters=dict(s.parameters))
                     for s in self.config.subsystems}
         raw = self.exchange.raw("describe", {n: encode(m) for n, m in requests.items()})
         problems = []
@@ -308,7 +309,7 @@ class Coordinator:
             interruptions=list(self.exchange.interruptions), diagnosis=diagnosis,
             failed_step=failed_step, subsystem=culprit,
             units=self._units(),
-            config=self.config.model_dump(mode="json", by_alias=True),
+            config=dict(self.config.dump),
         )
         write_summary(out_dir / "summary.json", summary)
         self.summary = summary

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ..config import CoordinatorSettings
+from ..config.resolved import CoordinatorParams
 from ..numerics.coupling import FixedPoint, evaluate, taylor
 from ..protocol import DescribeReply
 from ..protocol.messages import MAX_ATTEMPTS
@@ -71,7 +71,7 @@ class Coupling:
 
     name = "hold"
 
-    def __init__(self, settings: CoordinatorSettings, plan: Plan, dt: float, sources_repeat: bool = False) -> None:
+    def __init__(self, settings: CoordinatorParams, plan: Plan, dt: float, sources_repeat: bool = False) -> None:
         self.order = settings.coupling_order if self.name != "hold" else 0
         self.dt = dt
         self.nz = len(plan.boundary)
@@ -198,7 +198,7 @@ class Iterate(Coupling):
 
     name = "iterate"
 
-    def __init__(self, settings: CoordinatorSettings, plan: Plan, dt: float, sources_repeat: bool = False) -> None:
+    def __init__(self, settings: CoordinatorParams, plan: Plan, dt: float, sources_repeat: bool = False) -> None:
         super().__init__(settings, plan, dt, sources_repeat)
         self.tol = settings.coupling_tol
         self.max_passes = settings.coupling_max_passes
@@ -325,13 +325,13 @@ class _Startup:
 FORMS: dict[str, type[Coupling]] = {"hold": Hold, "extrapolate": Extrapolate, "iterate": Iterate}
 
 
-def make_coupling(settings: CoordinatorSettings, plan: Plan, dt: float, sources_repeat: bool = False) -> Coupling:
+def make_coupling(settings: CoordinatorParams, plan: Plan, dt: float, sources_repeat: bool = False) -> Coupling:
     """The coupling form ``settings.coupling`` for the run (``sources_repeat``: the subsystems without inputs
     can repeat steps too)."""
     return FORMS[settings.coupling](settings, plan, dt, sources_repeat)
 
 
-def coupling_problems(settings: CoordinatorSettings, plan: Plan,
+def coupling_problems(settings: CoordinatorParams, plan: Plan,
                       descriptions: Mapping[str, DescribeReply]) -> list[str]:
     """What keeps the subsystems from serving the coupling form (empty: they can), one line each."""
     form = settings.coupling
@@ -360,7 +360,7 @@ def coupling_problems(settings: CoordinatorSettings, plan: Plan,
     return problems
 
 
-def startup_sweeps(settings: CoordinatorSettings) -> int:
+def startup_sweeps(settings: CoordinatorParams) -> int:
     """The most sweeps an iterated first step's start-up may take: ``coupling_max_passes``, fewer so that its
     attempts leave the step's plain passes room under the protocol's bound on attempts (0: no start-up)."""
     return min(settings.coupling_max_passes,

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from ..config import CoordinatorSettings
+from ..config.resolved import CoordinatorParams
 from ..numerics.control import Causes
 from ..protocol import DescribeReply
 from ..protocol.messages import MAX_ATTEMPTS
@@ -125,7 +125,7 @@ def drift_advice(rows: Sequence[DriftRow], late_s: float, tol: float, lam: float
 
 
 # -- the coupling forms --------------------------------------------------------------------------------
-def stability_note(settings: CoordinatorSettings, dt: float, growth: tuple[float, float, int] | None = None) -> str:
+def stability_note(settings: CoordinatorParams, dt: float, growth: tuple[float, float, int] | None = None) -> str:
     """Why an extrapolated coupling may have diverged: lambda against dt (docs/algorithm.md gives the region),
     and how the connection defect grew (``growth``: first, last, over how many steps)."""
     ratio = settings.lam / dt
@@ -137,14 +137,14 @@ def stability_note(settings: CoordinatorSettings, dt: float, growth: tuple[float
                            f"{growth[1]:.3g} over the last {growth[2]} steps" if growth else "")
 
 
-def extrapolation_warning(settings: CoordinatorSettings, dt: float) -> str:
+def extrapolation_warning(settings: CoordinatorParams, dt: float) -> str:
     """A line for the start of a run whose extrapolated coupling lies outside the measured stable region."""
     if settings.coupling != "extrapolate" or settings.lam / dt >= STABLE_RATIO[settings.coupling_order]:
         return ""
     return "warning: " + stability_note(settings, dt)
 
 
-def startup_note(settings: CoordinatorSettings, plan: Plan, descriptions: Mapping[str, DescribeReply]) -> str:
+def startup_note(settings: CoordinatorParams, plan: Plan, descriptions: Mapping[str, DescribeReply]) -> str:
     """A line for the start of an iterated run of order >= 3 that cannot start up over parts of its first step
     (a source that cannot repeat steps, or no room for the sweeps under the protocol's attempts): its first
     step's polynomial is then linear, which caps the scheme's order at 3 ("" when it can start up, and for
@@ -165,7 +165,7 @@ def startup_note(settings: CoordinatorSettings, plan: Plan, descriptions: Mappin
 
 
 # -- budgets ----------------------------------------------------------------------------------------------
-def budget_notes(plan: Plan, settings: CoordinatorSettings, descriptions: Mapping[str, Any]) -> list[str]:
+def budget_notes(plan: Plan, settings: CoordinatorParams, descriptions: Mapping[str, Any]) -> list[str]:
     """One line per subsystem whose announced budget shapes the run: queried exactly instead of by windows,
     or fewer z-queries per step than the exact form's n fast iterations may ask for (with what to change)."""
     reach = settings.n * settings.eps0

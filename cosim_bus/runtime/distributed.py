@@ -172,7 +172,7 @@ def coordinate(system: SystemFile, bus: BusOptions, run_id: str, out_dir: Path, 
     ConfigError
         When a subsystem's description does not fit the system file (before step 0).
     """
-    names = [s.name for s in system.config.subsystems]
+    names = [s.name for s in system.settings.subsystems]
     own = session is None
     session = session if session is not None else open_session(bus, report)
     try:
@@ -189,7 +189,7 @@ def coordinate(system: SystemFile, bus: BusOptions, run_id: str, out_dir: Path, 
                                                         seen=seen),
                                        subsystem=missing[0])
         transport = ZenohTransport(session, run_id, names, timeout, is_router=bus.mode == "router")
-        co = Coordinator(system.config, transport, run_id=run_id, transport_name="zenoh", faults=faults,
+        co = Coordinator(system.settings, transport, run_id=run_id, transport_name="zenoh", faults=faults,
                          report=report, restart=restart)
         for attempt in range(5):  # a token can arrive just before its queryables are routable
             try:
@@ -245,7 +245,7 @@ def _missing_message(system: SystemFile, bus: BusOptions, run_id: str, missing: 
     there), names on this run close to a missing one (a --name mistyped), under TLS what access control hides;
     then the commands that start them, runnable from here; first the router, when the session reached
     nothing at the locators it was given."""
-    names = [s.name for s in system.config.subsystems]
+    names = [s.name for s in system.settings.subsystems]
     many = len(missing) > 1
     text = (f"subsystem{'s' if many else ''} {', '.join(missing)} not found on run {run_id!r} "
             f"after {wait:g} s (found: {', '.join(sorted(found)) or 'none'}).")
@@ -297,7 +297,7 @@ def _missing_message(system: SystemFile, bus: BusOptions, run_id: str, missing: 
             text += (" Seeing none at all, check this coordinator's certificate too: its CN must be the ACL's "
                      "coordinator identity (coordinator, unless --coordinator ID gave another), else the router "
                      "shows it nothing.")
-    hints = "; ".join(f"cosim serve {_target_from_here(system.config.subsystem(n).source, system.base_dir)} "
+    hints = "; ".join(f"cosim serve {_target_from_here(system.settings.subsystem(n).source, system.base_dir)} "
                       f"--name {n} --run {run_id}{connect}" for n in missing)
     them = "them" if many else "it"
     start = f"Else start {them} on run {run_id!r} with" if guess else f"Start {them} with"
@@ -374,7 +374,7 @@ def run_embedded(system: SystemFile, out_dir: Path, *, wait: float = 30.0, timeo
     serve only while the run is going: once its children have ended, nothing can resume it, and they are
     removed (the folder too, when nothing else is in it), as is whatever an earlier run left there.
     """
-    for s in system.config.subsystems:  # fail fast, before any process starts
+    for s in system.settings.subsystems:  # fail fast, before any process starts
         load_class(s.source, system.base_dir, field=f"subsystem.{s.name}.source")
     out_dir.mkdir(parents=True, exist_ok=True)
     logs = out_dir / "logs"
@@ -397,7 +397,7 @@ def run_embedded(system: SystemFile, out_dir: Path, *, wait: float = 30.0, timeo
 
     # one child per subsystem, or per source: the child is known by its first subsystem's name
     groups: dict[str, list[str]] = {}
-    for s in system.config.subsystems:
+    for s in system.settings.subsystems:
         key = _absolute_target(s.source, system.base_dir) if group_by_source else s.name
         groups.setdefault(key, []).append(s.name)
     child_of = {name: members[0] for members in groups.values() for name in members}
@@ -414,7 +414,7 @@ def run_embedded(system: SystemFile, out_dir: Path, *, wait: float = 30.0, timeo
     grace = 0.5
     try:
         for key, members in groups.items():
-            target = key if group_by_source else _absolute_target(system.config.subsystem(key).source,
+            target = key if group_by_source else _absolute_target(system.settings.subsystem(key).source,
                                                                   system.base_dir)
             commands[members[0]] = [sys.executable, "-m", "cosim_bus.cli", "serve", target,
                                     *[arg for n in members for arg in ("--name", n)], "--run", run_id,

@@ -9,14 +9,17 @@ produced, and names the junctions and ports behind a singular ds/dz at the initi
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
 from typing import cast
 
 import numpy as np
 from numpy.typing import NDArray
 
-from ..config import BoundarySpec, ConstraintSpec, InputLink, JunctionSpec, SystemConfig
+from ..config import resolved
+from ..config.resolved import Boundary, Constraint, Link, Settings
 from ..errors import ConfigError
 from ..numerics.junctions import Bond, Compiled, Junction, Port, compile_junctions
 from ..protocol import DescribeReply
@@ -30,7 +33,7 @@ FloatArray = NDArray[np.float64]
 class Expansion:
     """The system with its junctions written out, and what each junction compiled into."""
 
-    config: SystemConfig
+    config: Settings
     compiled: tuple[Compiled, ...]
 
     def origin(self) -> dict[str, tuple[Compiled, str]]:
@@ -42,7 +45,7 @@ class Expansion:
         return out
 
 
-def _port(spec: JunctionSpec, sub: str, desc: DescribeReply, key: str, name: str | None,
+def _port(spec: resolved.Junction, sub: str, desc: DescribeReply, key: str, name: str | None,
           problems: list[str]) -> Port | None:
     """A bond's port with its causality from the description: an output is decided by the subsystem."""
     if name is None:
@@ -58,7 +61,7 @@ def _port(spec: JunctionSpec, sub: str, desc: DescribeReply, key: str, name: str
     return None
 
 
-def _declared(spec: JunctionSpec, descriptions: Mapping[str, DescribeReply], problems: list[str]) -> Junction:
+def _declared(spec: resolved.Junction, descriptions: Mapping[str, DescribeReply], problems: list[str]) -> Junction:
     effort = spec.kind == "common-effort"
     bonds = []
     for b in spec.bonds:
@@ -78,7 +81,7 @@ def _declared_units(desc: DescribeReply) -> dict[str, str]:
     return units
 
 
-def _variable_unit(spec: JunctionSpec, feeds: tuple[str, ...], descriptions: Mapping[str, DescribeReply]) -> str:
+def _variable_unit(spec: resolved.Junction, feeds: tuple[str, ...], descriptions: Mapping[str, DescribeReply]) -> str:
     """The unit of a boundary variable a junction introduces: the one the junction's ports of its kind (the
     efforts or the flows of the inputs it feeds) declare, inputs or outputs, when they agree; "" otherwise."""
     roles = {role for ref in feeds for b in spec.bonds for role in ("effort", "flow")
@@ -90,7 +93,7 @@ def _variable_unit(spec: JunctionSpec, feeds: tuple[str, ...], descriptions: Map
     return units.pop() if len(units) == 1 else ""
 
 
-def column_units(config: SystemConfig, descriptions: Mapping[str, DescribeReply]) -> dict[str, str]:
+def column_units(expansion: Expansion, descriptions: Mapping[str, DescribeReply]) -> dict[str, str]:
     """The unit of each results.csv column that has one (the ``units`` of summary.json).
 
     ``z.NAME``: the boundary variable's ``unit`` in the system file; a boundary variable a junction
@@ -99,15 +102,15 @@ def column_units(config: SystemConfig, descriptions: Mapping[str, DescribeReply]
     ``g.NAME`` and ``s.NAME``: the unit that all the outputs and boundary variables of the constraint share
     (s = sum_k C(r-1, k) lambda^k g^(k) has the unit of g).
     """
-    expanded = expand_junctions(config, descriptions).config
+    expanded = expansion.config
     units = {f"z.{b.name}": b.unit for b in expanded.boundaries if b.unit}
     for name, desc in descriptions.items():
         units.update({f"{name}.{o.name}": o.unit for o in desc.outputs if o.unit})
     fed: dict[str, set[str]] = {}
     for s in expanded.subsystems:
         declared = _declared_units(descriptions[s.name]) if s.name in descriptions else {}
-        for port, link in s.links().items():
-            for src, _ in link.terms():
+        for port, link in s.inputs.items():
+            for src, _ in link.terms:
                 fed.setdefault(src, set()).add(declared.get(port, ""))
     for b in expanded.boundaries:
         feeds = fed.get(b.name, set())
@@ -120,7 +123,7 @@ def column_units(config: SystemConfig, descriptions: Mapping[str, DescribeReply]
     return units
 
 
-def expand_junctions(config: SystemConfig, descriptions: Mapping[str, DescribeReply]) -> Expansion:
+def expand_junctions(config: Settings, descriptions: Mapping[str, DescribeReply]) -> Expansion:
     """Compile the junctions of ``config`` with the causality the descriptions give.
 
     The result's config has no junctions left: generated boundary variables and constraints follow the
@@ -141,27 +144,27 @@ def expand_junctions(config: SystemConfig, descriptions: Mapping[str, DescribeRe
     orders = {f"{s.name}.{o.name}": o.order for s in config.subsystems for o in descriptions[s.name].outputs}
     hand = {b.name for b in config.boundaries}
     driven = {s.name for s in config.subsystems
-              if any(src in hand for link in s.links().values() for src, _ in link.terms())}
+              if any(src in hand for link in s.inputs.values() for src, _ in link.terms)}
     compiled = compile_junctions(junctions, orders, driven, hand, {c.name for c in config.constraints})
 
-    links: dict[str, dict[str, InputLink]] = {}
+    links: dict[str, dict[str, Link]] = {}
     for c in compiled:
         for link in c.links:
-            links.setdefault(link.subsystem, {})[link.port] = InputLink.model_construct(
-                from_=[src for src, _ in link.terms], gain=[g for _, g in link.terms], offset=0.0)
-    subsystems = [s if s.name not in links else s.model_copy(update={"inputs": {**s.inputs, **links[s.name]}})
-                  for s in config.subsystems]
+            links.setdefault(link.subsystem, {})[link.port] = Link(tuple((src, float(g)) for src, g in link.terms))
+    subsystems = tuple(s if s.name not in links else
+                       dataclasses.replace(s, inputs=MappingProxyType({**s.inputs, **links[s.name]}))
+                       for s in config.subsystems)
     specs = {spec.name: spec for spec in config.junctions}
-    boundaries = [*config.boundaries, *(BoundarySpec.model_construct(
-        name=v.name, initial=v.initial, unit=_variable_unit(specs[c.junction], v.feeds, descriptions))
-        for c in compiled for v in c.boundary)]
-    constraints = [*config.constraints, *(ConstraintSpec.model_construct(
-        name=r.name, b0=0.0, outputs=dict(r.outputs), boundary=dict(r.boundary)) for c in compiled for r in c.rows)]
+    boundaries = (*config.boundaries, *(Boundary(v.name, v.initial, _variable_unit(specs[c.junction], v.feeds,
+                                                                                   descriptions))
+                                        for c in compiled for v in c.boundary))
+    constraints = (*config.constraints, *(Constraint(r.name, 0.0, MappingProxyType(dict(r.outputs)),
+                                                     MappingProxyType(dict(r.boundary)))
+                                          for c in compiled for r in c.rows))
     if not boundaries:
         quiet = ", ".join(c.junction for c in compiled)
         raise ConfigError(f"no causal conflict anywhere: every junction ({quiet}) has exactly one element that "
                           "decides its common variable and there is no [[boundary]], so the coordinator has "
                           "nothing to solve; couple these subsystems with ordinary inputs instead")
-    expanded = config.model_copy(update={"subsystems": subsystems, "boundaries": boundaries,
-                                         "constraints": constraints, "junctions": []})
+    expanded = config.replace(subsystems=subsystems, boundaries=boundaries, constraints=constraints, junctions=())
     return Expansion(expanded, tuple(compiled))

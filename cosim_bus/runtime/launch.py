@@ -96,7 +96,7 @@ def run_system(system: SystemFile, out: Path, where: Where = Where(), hooks: Hoo
 
     def on_ready(co: Coordinator) -> None:
         ready.extend((co, _mtime(out / "results.csv")))
-        if system.config.junctions:
+        if system.settings.junctions:
             from .preflight import check_initial_jacobian
 
             check_initial_jacobian(co)
@@ -177,7 +177,7 @@ def _stopped_outside_the_loop(exc: Any, ready: list[Any], system: SystemFile, ou
     before = ready[1] if ready else None
     if co is not None and co.summary is not None:  # the run had ended (its summary.json is written)
         return co.summary
-    cfg = system.config
+    cfg = system.settings
     csv = out / "results.csv"
     steps = 0
     if co is not None and _mtime(csv) not in (None, before):  # written since the handshake: this run's
@@ -196,7 +196,7 @@ def _stopped_outside_the_loop(exc: Any, ready: list[Any], system: SystemFile, ou
         t_end=cfg.run.t_end, t_reached=steps * cfg.run.dt, max_abs_g=math.nan, max_abs_s=math.nan,
         late_max_abs_g=math.nan, late_max_abs_s=math.nan, converged=False, tol=cfg.run.tol, final_z={}, index={},
         wall_s=time.perf_counter() - t0, loop_s=0.0, steps_per_s=math.nan, round_trips=0,
-        round_trips_per_step=0.0, failed_step=steps, config=cfg.model_dump(mode="json", by_alias=True))
+        round_trips_per_step=0.0, failed_step=steps, config=dict(cfg.dump))
     out.mkdir(parents=True, exist_ok=True)
     write_summary(out / "summary.json", summary)
     return summary

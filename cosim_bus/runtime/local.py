@@ -19,9 +19,9 @@ def memory_coordinator(system: SystemFile, run_id: str | None = None) -> Coordin
     services = {
         s.name: SubsystemService(load_class(s.source, system.base_dir, field=f"subsystem.{s.name}.source"),
                                  s.name, workdir=system.base_dir)  # where `cosim run` starts its services
-        for s in system.config.subsystems
+        for s in system.settings.subsystems
     }
-    return Coordinator(system.config, MemoryTransport(services), run_id=run_id, transport_name="memory")
+    return Coordinator(system.settings, MemoryTransport(services), run_id=run_id, transport_name="memory")
 
 
 def run_memory(system: SystemFile, out_dir: Path, progress: Progress | None = None) -> RunSummary:

@@ -12,11 +12,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ..config import SystemConfig
+from ..config.resolved import Settings
 from ..errors import ConfigError
 from ..numerics import ConstraintMaps, build_constraint_maps, dae_index
 from ..protocol import DescribeReply
-from .junctions import expand_junctions
+from .junctions import Expansion, expand_junctions
 
 __all__ = ["SubsystemPlan", "Plan", "compile_plan"]
 
@@ -52,6 +52,7 @@ class Plan:
     orders: NDArray[np.intp]  # (m,)
     maps: ConstraintMaps
     z0: FloatArray
+    expansion: Expansion  # the system with its junctions written out, and what each compiled into
 
     @property
     def index(self) -> NDArray[np.intp]:
@@ -63,7 +64,7 @@ class Plan:
                 + [f"g.{c}" for c in self.constraints] + list(self.outputs) + ["remnant"])
 
 
-def compile_plan(config: SystemConfig, descriptions: Mapping[str, DescribeReply]) -> Plan:
+def compile_plan(config: Settings, descriptions: Mapping[str, DescribeReply]) -> Plan:
     """Check the file against what the subsystems say they are, and build the :class:`Plan`.
 
     Raises
@@ -72,7 +73,8 @@ def compile_plan(config: SystemConfig, descriptions: Mapping[str, DescribeReply]
         Listing every unknown port, unconnected input, and constraint the subsystems cannot serve.
     """
     # [[junction]] tables become boundary variables, constraints and input links (hand-written ones first)
-    config = expand_junctions(config, descriptions).config
+    expansion = expand_junctions(config, descriptions)
+    config = expansion.config
     problems: list[str] = []
     bnames = [b.name for b in config.boundaries]
     bidx = {b: i for i, b in enumerate(bnames)}
@@ -103,7 +105,7 @@ def compile_plan(config: SystemConfig, descriptions: Mapping[str, DescribeReply]
     for s in config.subsystems:
         desc = descriptions[s.name]
         ins = [i.name for i in desc.inputs]
-        links = s.links()
+        links = s.inputs
         offset, Gz, Gy = np.zeros(len(ins)), np.zeros((len(ins), p)), np.zeros((len(ins), m))
         for port in links:
             if port not in ins:
@@ -126,7 +128,7 @@ def compile_plan(config: SystemConfig, descriptions: Mapping[str, DescribeReply]
                                 if bnames else f"subsystem.{s.name}.inputs.{port}: input is not connected")
                 continue
             offset[a] = link.offset
-            for src, gain in link.terms():
+            for src, gain in link.terms:
                 if "." in src:
                     j = output_index(src, f"subsystem.{s.name}.inputs.{port}")
                     if j is not None:
@@ -187,4 +189,4 @@ def compile_plan(config: SystemConfig, descriptions: Mapping[str, DescribeReply]
     return Plan(subsystems=tuple(subs), boundary=tuple(bnames),
                 constraints=tuple(c.name for c in config.constraints), outputs=tuple(outputs),
                 orders=np.asarray(orders, dtype=np.intp), maps=maps,
-                z0=np.array([b.initial for b in config.boundaries], dtype=float))
+                z0=np.array([b.initial for b in config.boundaries], dtype=float), expansion=expansion)

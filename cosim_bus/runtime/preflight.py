@@ -14,13 +14,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..config import SystemConfig
+from ..config.resolved import Settings
 from ..errors import ConfigError, CosimError, SingularJacobianError
 from ..numerics import newton_direction
 from ..numerics.junctions import Compiled, format_terms
 from ..protocol import DescribeReply
 from .coordinator import Coordinator
-from .junctions import Expansion, expand_junctions
+from .junctions import Expansion
 from .plan import Plan
 from .stepper import Stepper
 
@@ -66,7 +66,7 @@ def check_initial_jacobian(co: Coordinator) -> FloatArray | None:
     except SingularJacobianError as exc:
         problem = str(exc)
     assert co.plan is not None
-    expansion = expand_junctions(co.config, co.descriptions)
+    expansion = co.plan.expansion
     raise ConfigError([f"ds/dz at the initial point (z0 = {co.plan.z0.tolist()}): {problem}; no z can "
                        "satisfy the constraints there, nothing was stepped",
                        *singular_culprits(J, co.plan, expansion)])
@@ -165,9 +165,9 @@ def _words(origin: Mapping[str, tuple[Compiled, str]], name: str) -> tuple[str, 
 
 
 # -- what the compilation produced ------------------------------------------------------------------
-def describe(config: SystemConfig, descriptions: Mapping[str, DescribeReply], plan: Plan) -> dict[str, Any]:
+def describe(config: Settings, descriptions: Mapping[str, DescribeReply], plan: Plan) -> dict[str, Any]:
     """A plain summary (JSON-ready) of subsystems, junctions, boundary variables, constraints and links."""
-    expansion = expand_junctions(config, descriptions)
+    expansion = plan.expansion
     origin = expansion.origin()
     index = dict(zip(plan.constraints, (int(r) for r in plan.index)))
     subsystems = [{"name": s.name, "source": s.source,
@@ -184,8 +184,8 @@ def describe(config: SystemConfig, descriptions: Mapping[str, DescribeReply], pl
             boundary.append({"name": name, "initial": z0, "junction": origin[name][0].junction,
                              "meaning": v.meaning, "feeds": list(v.feeds)})
         else:
-            feeds = [f"{s.name}.{port}" for s in config.subsystems for port, link in s.links().items()
-                     if any(src == name for src, _ in link.terms())]
+            feeds = [f"{s.name}.{port}" for s in config.subsystems for port, link in s.inputs.items()
+                     if any(src == name for src, _ in link.terms)]
             boundary.append({"name": name, "initial": z0, "junction": None, "meaning": "", "feeds": feeds})
     constraints = []
     ex = expansion.config
@@ -203,8 +203,8 @@ def describe(config: SystemConfig, descriptions: Mapping[str, DescribeReply], pl
     ordinary = []
     junction_links = {ln.target: (c.junction, ln.meaning) for c in expansion.compiled for ln in c.links}
     for s in ex.subsystems:
-        for port, link in s.links().items():
-            terms = link.terms()
+        for port, link in s.inputs.items():
+            terms = list(link.terms)
             if all(src in bnames for src, _ in terms):
                 continue  # fed by boundary variables only: listed with them
             src = format_terms(terms)

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..config import CoordinatorSettings
+from ..config.resolved import CoordinatorParams
 from ..errors import NonFiniteOutputError, SubsystemError
 from ..numerics import chebyshev
 from ..protocol import Capabilities, WindowFit
@@ -117,7 +117,7 @@ def beyond_budget(sp: SubsystemPlan, reach: float, caps: Capabilities | None, li
     return ""
 
 
-def box_problems(plan: Plan, settings: CoordinatorSettings, descriptions: Mapping[str, Any]) -> list[str]:
+def box_problems(plan: Plan, settings: CoordinatorParams, descriptions: Mapping[str, Any]) -> list[str]:
     """The subsystems whose supplier answers y^(q) only near the inputs of the last step (``--max-window`` W)
     while the coordinator's steps may move their inputs farther: each with what to lower (before step 0)."""
     reach = settings.n * settings.eps0
@@ -186,7 +186,7 @@ class Windows:
         The subsystems whose y^(q) the coordinator needs.
     """
 
-    def __init__(self, plan: Plan, settings: CoordinatorSettings, dt: float,
+    def __init__(self, plan: Plan, settings: CoordinatorParams, dt: float,
                  queried: Sequence[SubsystemPlan], budgets: Mapping[str, Capabilities] | None = None) -> None:
         self.reach = settings.n * settings.eps0  # every trial z of a step lies within this of its start
         self.tol, self.samples, self.growth = settings.window_tol, settings.window_max_samples, settings.window_growth

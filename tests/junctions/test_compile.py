@@ -246,9 +246,10 @@ def test_expansion_writes_the_links_into_the_inputs():
     co = memory_coordinator(S.as_file(S.vector_node()))
     co.handshake()
     ex = expand_junctions(co.config, co.descriptions)
-    assert ex.config.junctions == []
-    assert ex.config.subsystem("L").links()["v"].terms() == [("C1.v", 1.0)]
-    assert ex.config.subsystem("C2").links()["i"].terms() == [("n_C2", 1.0)]
+    assert ex.config.junctions == ()
+    assert ex.config.subsystem("L").inputs["v"].terms == (("C1.v", 1.0),)
+    assert ex.config.subsystem("C2").inputs["i"].terms == (("n_C2", 1.0),)
+    assert co.plan is not None and co.plan.expansion == ex  # compiled once, at the handshake
     assert [b.name for b in ex.config.boundaries] == ["n_C1", "n_C2", "n_C3"]
     assert {n: k for n, (c, k) in ex.origin().items()} == {
         "n_C1": "boundary", "n_C2": "boundary", "n_C3": "boundary",

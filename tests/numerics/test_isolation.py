@@ -1,4 +1,4 @@
-"""The numerics (and the package root) import only numpy and the standard library (STYLE.md, point 1).
+"""The numerics (and the package root) import only numpy and the standard library.
 
 Checked in a fresh interpreter, since this test process has long since imported everything.
 """

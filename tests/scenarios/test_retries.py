@@ -44,7 +44,7 @@ def test_stale_and_foreign_replies_are_discarded(tmp_path, caplog):
     system = paper_system("fig6a", "coordinator.zquery=exact")
     services = {s.name: SubsystemService(load_class(s.source, system.base_dir), s.name)
                 for s in system.config.subsystems}
-    co = Coordinator(system.config, Replaying(services, at=7))
+    co = Coordinator(system.settings, Replaying(services, at=7))
     co.handshake()
     with caplog.at_level(logging.WARNING, logger="cosim_bus.runtime.coordinator"):
         summary = co.run(tmp_path / "tricked")

@@ -129,7 +129,7 @@ def test_the_coordinator_says_before_step_0_that_iterate_spends_the_budget_per_p
                              capabilities=Capabilities(repeat=True, input_order=3,
                                                        max_queries_per_step=64 if n == "A" else None),
                              initial=[[1.0, 1.0]]) for n in ("A", "B")}
-    notes = budget_notes(compile_plan(system.config, desc), system.config.coordinator, desc)
+    notes = budget_notes(compile_plan(system.settings, desc), system.settings.coordinator, desc)
     assert any(line.startswith("subsystem A answers 64 z-queries per step at most, and coupling = \"iterate\"")
                for line in notes), notes
     assert not any(line.startswith("subsystem B") for line in notes)

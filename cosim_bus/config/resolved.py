@@ -1,0 +1,171 @@
+"""The settings the runtime uses: a validated system resolved once into frozen plain dataclasses.
+
+:func:`resolve` turns a :class:`~.schema.SystemConfig` (pydantic, as the file says it) into :class:`Settings`:
+numbers, names and tuples, every derived value computed here once (the number of steps, each input's
+terms, the affine link of a name such as ``u = "z"``), nothing of pydantic. Below the configuration layer
+nothing reads the file's models: the coordinator, the coupling and z-query forms, the junction expansion
+and the plan take these.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any
+
+from .schema import InputLink, SystemConfig
+
+__all__ = ["Settings", "Run", "CoordinatorParams", "Link", "Subsystem", "Boundary", "Constraint", "Bond", "Junction",
+           "resolve"]
+
+
+def _frozen(mapping: Mapping[str, Any]) -> Mapping[str, Any]:
+    return MappingProxyType(dict(mapping))
+
+
+@dataclass(frozen=True)
+class Run:
+    """``[run]``: the macro time grid."""
+
+    dt: float
+    t_end: float
+    tol: float
+    steps: int  # t_end / dt, a whole number (checked when the file was read)
+
+
+@dataclass(frozen=True)
+class CoordinatorParams:
+    """``[coordinator]``: the sliding-mode control law, the z-query form and the coupling form."""
+
+    lam: float
+    n: int
+    eps0: float
+    fd_step: float
+    zquery: str
+    window_tol: float
+    window_max_samples: int
+    window_growth: float
+    jacobian: str
+    s_limit: float
+    diverge_window: int
+    diverge_growth: float
+    coupling: str
+    coupling_order: int
+    coupling_tol: float
+    coupling_max_passes: int
+
+
+@dataclass(frozen=True)
+class Link:
+    """What feeds one input: ``offset + sum(gain * source)`` over its terms (a boundary variable ``z`` or an
+    output ``B.y``)."""
+
+    terms: tuple[tuple[str, float], ...]
+    offset: float = 0.0
+
+
+@dataclass(frozen=True)
+class Subsystem:
+    """``[[subsystem]]``: where it comes from, its parameters (sent as given) and what feeds its inputs."""
+
+    name: str
+    source: str
+    parameters: Mapping[str, Any]
+    inputs: Mapping[str, Link]
+    orders: Mapping[str, int]
+
+
+@dataclass(frozen=True)
+class Boundary:
+    """``[[boundary]]``: a boundary variable, its initial value and unit."""
+
+    name: str
+    initial: float
+    unit: str = ""
+
+
+@dataclass(frozen=True)
+class Constraint:
+    """``[[constraint]]``: g = b0 + sum B y + sum C z = 0."""
+
+    name: str
+    b0: float
+    outputs: Mapping[str, float]
+    boundary: Mapping[str, float]
+
+
+@dataclass(frozen=True)
+class Bond:
+    """``[[junction.bond]]``: the ports of one subsystem on a junction."""
+
+    subsystem: str
+    effort: str | None
+    flow: str | None
+    displacement: str | None
+    momentum: str | None
+    sign: int
+    initial: float | None
+
+
+@dataclass(frozen=True)
+class Junction:
+    """``[[junction]]``: a common-effort or common-flow junction joining two or more bonds."""
+
+    name: str
+    kind: str
+    initial: float | None
+    eliminate: bool
+    bonds: tuple[Bond, ...]
+
+
+@dataclass(frozen=True)
+class Settings:
+    """A whole system, resolved. ``dump`` is the system as summary.json records it (the file's keys)."""
+
+    title: str
+    run: Run
+    coordinator: CoordinatorParams
+    subsystems: tuple[Subsystem, ...]
+    boundaries: tuple[Boundary, ...]
+    constraints: tuple[Constraint, ...]
+    junctions: tuple[Junction, ...] = ()
+    dump: Mapping[str, Any] = field(default_factory=dict, compare=False, repr=False)
+
+    def subsystem(self, name: str) -> Subsystem:
+        return next(s for s in self.subsystems if s.name == name)
+
+    def replace(self, **changes: Any) -> Settings:
+        """A copy with ``changes`` (as the junction expansion writes the junctions out)."""
+        return dataclasses.replace(self, **changes)
+
+
+def _link(link: str | InputLink) -> Link:
+    if isinstance(link, str):
+        return Link(((link, 1.0),))
+    return Link(tuple(link.terms()), float(link.offset))
+
+
+def resolve(config: SystemConfig) -> Settings:
+    """The :class:`Settings` of a validated system."""
+    c = config.coordinator
+    return Settings(
+        title=config.title,
+        run=Run(dt=config.run.dt, t_end=config.run.t_end, tol=config.run.tol, steps=config.run.steps),
+        coordinator=CoordinatorParams(
+            lam=c.lam, n=c.n, eps0=c.eps0, fd_step=c.fd_step, zquery=c.zquery, window_tol=c.window_tol,
+            window_max_samples=c.window_max_samples, window_growth=c.window_growth, jacobian=c.jacobian,
+            s_limit=c.s_limit, diverge_window=c.diverge_window, diverge_growth=c.diverge_growth, coupling=c.coupling,
+            coupling_order=c.coupling_order, coupling_tol=c.coupling_tol, coupling_max_passes=c.coupling_max_passes),
+        subsystems=tuple(Subsystem(name=s.name, source=s.source, parameters=s.parameters,
+                                   inputs=_frozen({port: _link(v) for port, v in s.inputs.items()}),
+                                   orders=_frozen(s.orders)) for s in config.subsystems),
+        boundaries=tuple(Boundary(b.name, b.initial, b.unit) for b in config.boundaries),
+        constraints=tuple(Constraint(k.name, k.b0, _frozen(k.outputs), _frozen(k.boundary))
+                          for k in config.constraints),
+        junctions=tuple(Junction(j.name, j.kind, j.initial, j.eliminate,
+                                 tuple(Bond(b.subsystem, b.effort, b.flow, b.displacement, b.momentum, b.sign,
+                                            b.initial) for b in j.bonds)) for j in config.junctions),
+        dump=config.model_dump(mode="json", by_alias=True),
+    )
