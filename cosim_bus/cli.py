@@ -123,7 +123,9 @@ def _print_plan(co: Any) -> None:
                 if j.providers else ""
             print(f"  junction {j.junction} ({j.kind}): {j.case}{who}")
     cons = ", ".join(f"{c} (index {r})" for c, r in zip(plan.constraints, plan.index))
-    print(f"  boundary {', '.join(plan.boundary)}; constraints {cons}")
+    bounds = ", ".join(f"{b} (consistent z0 = {z:.10g})" if c else b
+                       for b, z, c in zip(plan.boundary, plan.z0.tolist(), plan.consistent.tolist()))
+    print(f"  boundary {bounds}; constraints {cons}")
     c = cfg.coordinator
     print(f"  {cfg.run.steps} steps of dt = {cfg.run.dt:g} s to t = {cfg.run.t_end:g} s; "
           f"lambda = {c.lam:g}, n = {c.n}, eps0 = {c.eps0:g}, z-query {c.zquery}"

@@ -25,7 +25,7 @@ def _union_member(part: Any, node: Any) -> TypeGuard[str]:
     """Whether ``part`` of an error location is a union member pydantic inserted ("str", "InputLink")."""
     if not isinstance(part, str) or (isinstance(node, dict) and part in node):
         return False
-    return part in _MODELS or part in {"str", "int", "float", "bool"} or part.startswith(("list[", "dict["))
+    return part in _MODELS or part in {"str", "int", "float", "bool"} or part.startswith(("list[", "dict[", "literal["))
 
 
 def _fits(member: str, value: Any) -> bool:
@@ -34,6 +34,8 @@ def _fits(member: str, value: Any) -> bool:
         return isinstance(value, dict)
     if member.startswith("list["):
         return isinstance(value, list)
+    if member.startswith("literal["):  # a word such as "consistent" in place of a number
+        return isinstance(value, str)
     return not isinstance(value, dict | list)
 
 
@@ -83,13 +85,18 @@ def explain(exc: ValidationError, raw: dict[str, Any]) -> list[str]:
             got = err.get("input")
             shown = "" if isinstance(got, dict | list) else f" (got {_short(repr(got))})"
             msg = err["msg"]  # lower-case only its first letter: it may quote a pattern
+            if kind == "literal_error" and unions:  # a number or a word (initial = "consistent"): say both
+                msg = f"expected a number or {err.get('ctx', {}).get('expected', msg)}"
             line = f"{where}: {msg[:1].lower()}{msg[1:]}{shown}"
         entries.append((line, unions))
     fitting = {where for _, unions in entries for where, fits in unions if fits}
     lines: list[str] = []
-    for line, unions in entries:
-        if any(not fits and where in fitting for where, fits in unions):
-            continue  # the error of a shape the user did not write, where another shape fits
+    # the errors of a shape the user did not write, where another shape fits, are dropped
+    kept = [line for line, unions in entries if not any(not fits and where in fitting for where, fits in unions)]
+    either = {line.split(": expected a number or ")[0] for line in kept if ": expected a number or " in line}
+    for line in kept:
+        if line.split(": ")[0] in either and ": expected a number or " not in line:
+            continue  # said with the word it may also be
         if line not in lines:
             lines.append(line)
     return lines

@@ -82,8 +82,9 @@ class Boundary:
     """``[[boundary]]``: a boundary variable, its initial value and unit."""
 
     name: str
-    initial: float
+    initial: float  # z at t = 0 (where ``consistent``: the guess the coordinator starts its solve from, 0)
     unit: str = ""
+    consistent: bool = False  # solved for s(x_0, z_0) = 0 before step 0
 
 
 @dataclass(frozen=True)
@@ -161,7 +162,8 @@ def resolve(config: SystemConfig) -> Settings:
         subsystems=tuple(Subsystem(name=s.name, source=s.source, parameters=s.parameters,
                                    inputs=_frozen({port: _link(v) for port, v in s.inputs.items()}),
                                    orders=_frozen(s.orders)) for s in config.subsystems),
-        boundaries=tuple(Boundary(b.name, b.initial, b.unit) for b in config.boundaries),
+        boundaries=tuple(Boundary(b.name, 0.0, b.unit, consistent=True) if b.initial == "consistent" else
+                         Boundary(b.name, float(b.initial), b.unit) for b in config.boundaries),
         constraints=tuple(Constraint(k.name, k.b0, _frozen(k.outputs), _frozen(k.boundary))
                           for k in config.constraints),
         junctions=tuple(Junction(j.name, j.kind, j.initial, j.eliminate,

@@ -137,7 +137,10 @@ class BoundarySpec(_Table):
     """``[[boundary]]``: a boundary variable owned by the coordinator, and its initial value."""
 
     name: Name
-    initial: Finite = 0.0
+    initial: Finite | Literal["consistent"] = Field(
+        0.0, description="z at t = 0; \"consistent\": the coordinator solves s(x_0, z_0) = 0 for it before step 0 "
+        "(by z-queries at the initial state, nothing stepped): with a consistent initial state, the z that makes "
+        "the constraints' highest derivative vanish")
     unit: str = ""
 
 

@@ -30,6 +30,8 @@ __all__ = [
     "growing",
     "Causes",
     "causes",
+    "InitialSolve",
+    "solve_initial",
     "DRIFT_S",
     "drifting",
 ]
@@ -233,6 +235,55 @@ def multirate_update_scalar(
 def _smallest_singular(J: FloatArray) -> float:
     J = np.atleast_2d(J)
     return abs(float(J[0, 0])) if J.shape == (1, 1) else float(np.linalg.svd(J, compute_uv=False)[-1])
+
+
+@dataclass(frozen=True)
+class InitialSolve:
+    """What :func:`solve_initial` came to: z_0 and s there, the Newton steps taken, whether they settled."""
+
+    z: FloatArray
+    s: FloatArray
+    iterations: int
+    converged: bool
+
+
+def solve_initial(z: FloatArray, free: NDArray[np.bool_], oracle: Oracle, max_iter: int = 50,
+                  rtol: float = 1e-12) -> InitialSolve:
+    """z_0 with s(x_0, z_0) = 0 in the components ``free`` (the others held): Newton's method on the oracle,
+    least squares where fewer components are free than there are constraints.
+
+    Where the initial state is consistent (g = g' = ... = g^(r-2) = 0 at t_0), s = lambda^(r-1) g^(r-1), so
+    s = 0 is the consistent value of z: the one that makes the constraints' highest derivative vanish.
+    It settles when a step moves every free component by less than ``rtol * max(1, |z|)``.
+
+    Raises
+    ------
+    SingularJacobianError
+        When s does not depend on the free components at the first guess (J's free columns are zero); where
+        that happens at a later iterate, Newton's method ran away, and the result says it did not settle.
+    """
+    z = np.array(z, dtype=float)
+    cols = np.flatnonzero(free)
+    s, J = oracle(z, True)
+    for it in range(1, max_iter + 1):
+        assert J is not None
+        Jf = np.atleast_2d(J)[:, cols]
+        if not np.all(np.isfinite(Jf)) or not np.any(Jf):
+            if it > 1:  # Newton's method ran away to where s no longer responds
+                return InitialSolve(z, s, it - 1, False)
+            raise SingularJacobianError("ds/dz at the initial point does not depend on the boundary variables "
+                                        "to be made consistent")
+        step: FloatArray = newton_direction(Jf, s) if Jf.shape[0] == Jf.shape[1] else \
+            -np.linalg.lstsq(Jf, s, rcond=None)[0].astype(float)
+        z[cols] += step
+        if not np.all(np.isfinite(z)):
+            return InitialSolve(z, s, it, False)
+        s, J = oracle(z, True)
+        if not np.all(np.isfinite(s)):
+            return InitialSolve(z, s, it, False)
+        if np.all(np.abs(step) <= rtol * np.maximum(1.0, np.abs(z[cols]))):
+            return InitialSolve(z, s, it, True)
+    return InitialSolve(z, s, max_iter, False)
 
 
 @dataclass(frozen=True)

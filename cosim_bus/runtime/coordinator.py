@@ -7,6 +7,7 @@ at the trial inputs it asks for.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
@@ -26,9 +27,10 @@ from ..errors import (
     NonFiniteOutputError,
     NumericalError,
     ProtocolError,
+    SingularJacobianError,
     SubsystemError,
 )
-from ..numerics.control import causes, drifting
+from ..numerics.control import causes, drifting, solve_initial
 from ..protocol import (
     DescribeReply,
     DescribeRequest,
@@ -195,7 +197,41 @@ class Coordinator:
         # subsystems that one process serves: their step and top requests in one query, if the bus can
         self.exchange.use_batches({n: d.batch for n, d in self.descriptions.items()
                                    if d.batch in self.descriptions})
+        if self.plan.consistent.any():
+            self.plan = dataclasses.replace(self.plan, z0=self._consistent_z0(self.plan))
         return self.plan
+
+    def _consistent_z0(self, plan: Plan) -> FloatArray:
+        """z0 with s(x_0, z0) = 0 in the boundary variables declared ``initial = "consistent"``, by z-queries at
+        the initial state (no subsystem is stepped).
+
+        Raises
+        ------
+        ConfigError
+            Naming those boundary variables, when Newton's method does not settle or s does not depend on them.
+        """
+        stepper = Stepper(self, plan)
+        maps = plan.maps
+
+        def oracle(z: FloatArray, jacobian: bool) -> tuple[FloatArray, FloatArray | None]:
+            dTdz = stepper.query(z, True, stepper.outputs())
+            return maps.s(stepper.d, stepper.T, z), maps.jacobian(
+                dTdz if dTdz is not None else np.zeros((len(stepper.T), len(z))))
+
+        names = [b for b, c in zip(plan.boundary, plan.consistent) if c]
+        keys = ", ".join(f"boundary.{b}.initial" for b in names)
+        try:
+            got = solve_initial(plan.z0, plan.consistent, oracle)
+        except SingularJacobianError as exc:
+            raise ConfigError(f"{keys} = \"consistent\": {exc}; give {'it' if len(names) == 1 else 'them'} a "
+                              "number") from None
+        if not got.converged or not np.all(np.isfinite(got.z)):
+            raise ConfigError(f"{keys} = \"consistent\": Newton's method on s(x_0, z_0) = 0 did not settle in "
+                              f"{got.iterations} steps (last z0 = {got.z.tolist()}, |s| = "
+                              f"{float(np.max(np.abs(got.s))):.3g}); give {'it' if len(names) == 1 else 'them'} a "
+                              "number close to the consistent value")
+        z0: FloatArray = got.z
+        return z0
 
     # -- the loop ------------------------------------------------------------------------------------
     def run(self, out_dir: Path, progress: Progress | None = None, monitor: Monitor | None = None

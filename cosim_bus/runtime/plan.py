@@ -53,6 +53,7 @@ class Plan:
     maps: ConstraintMaps
     z0: FloatArray
     expansion: Expansion  # the system with its junctions written out, and what each compiled into
+    consistent: NDArray[np.bool_]  # (p,) the boundary variables whose z0 the coordinator solves for
 
     @property
     def index(self) -> NDArray[np.intp]:
@@ -189,4 +190,5 @@ def compile_plan(config: Settings, descriptions: Mapping[str, DescribeReply]) ->
     return Plan(subsystems=tuple(subs), boundary=tuple(bnames),
                 constraints=tuple(c.name for c in config.constraints), outputs=tuple(outputs),
                 orders=np.asarray(orders, dtype=np.intp), maps=maps,
-                z0=np.array([b.initial for b in config.boundaries], dtype=float), expansion=expansion)
+                z0=np.array([b.initial for b in config.boundaries], dtype=float), expansion=expansion,
+                consistent=np.array([b.consistent for b in config.boundaries], dtype=bool))

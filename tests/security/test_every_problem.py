@@ -47,7 +47,7 @@ def test_field_and_cross_table_problems_together():
         "--set subsystem.D.parameters.x: no [[subsystem]] named 'D' (have: A, B)",
         "coordinator.lambda: input should be a valid number, unable to parse string as a number (got 'fast')",
         "subsystem.A.colour: unknown key; allowed here: " + problems[3].split("allowed here: ")[1],
-        "boundary.z.initial: input should be a valid number, unable to parse string as a number (got 'one')",
+        "boundary.z.initial: expected a number or 'consistent' (got 'one')",
         "subsystem.A.inputs.u: no boundary variable named 'zz' (have: z); name a [[boundary]] or an output as "
         "SUBSYSTEM.OUTPUT",
         "constraint.g.outputs: no subsystem named 'C' (have: A, B)",
