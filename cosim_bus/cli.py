@@ -377,7 +377,7 @@ def cmd_watch(args: argparse.Namespace) -> int:
 
     bus = _bus(args)
     code = 0
-    with open_session(bus) as session:
+    with open_session(bus, lambda line: print(f"cosim watch: {line}", flush=True)) as session:
         subs = watch_run(session, args.run, on_status, on_rows)
         alive = AliveEverywhere(session)  # what the bus has, if the run never shows: seen during the watch
         print(f"cosim watch: run {args.run!r}; waiting for status ...", flush=True)
@@ -491,17 +491,32 @@ def cmd_acl(args: argparse.Namespace) -> int:
     if problems:
         raise ConfigError(problems)
     who = ", ".join(f"{n} = {ids.supplier(n)}" for n in names)
-    text = render_json5(section, f"cosim acl {args.system} --run {' --run '.join(args.acl_runs)}\n"
+    watchers = f"; watchers = {', '.join(args.watcher)}" if args.watcher else ""
+    text = render_json5(section, f"{_acl_command(args)}\n"
                                  f"access control for the router (by {args.by}): coordinator = {args.coordinator}; "
                                  f"{who}\nuse: cosim router --config THIS_FILE --listen tls/HOST:PORT "
                                  "--tls-ca CA --tls-cert CERT --tls-key KEY")
     if args.out:
         Path(args.out).write_text(text, encoding="utf-8")
         print(f"cosim acl: wrote {args.out} (runs {', '.join(args.acl_runs)}; coordinator = {args.coordinator}; "
-              f"{who})")
+              f"{who}{watchers})")
     else:
         sys.stdout.write(text)
     return 0
+
+
+def _acl_command(args: argparse.Namespace) -> str:
+    """The ``cosim acl`` command that makes these rules again: every option that shapes them."""
+    import shlex
+
+    words = ["cosim", "acl", args.system, *(w for run in args.acl_runs for w in ("--run", run))]
+    if args.coordinator != "coordinator":
+        words += ["--coordinator", args.coordinator]
+    words += [w for item in args.supplier for w in ("--supplier", item)]
+    words += [w for item in args.watcher for w in ("--watcher", item)]
+    if args.by != "cert":
+        words += ["--by", args.by]
+    return shlex.join(words)
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
