@@ -176,6 +176,13 @@ def _finish(summary: Any, out: Path, plots_wanted: bool) -> int:
              if summary.batches else ""))
     if summary.coupling != "hold":
         print("  " + _coupling_line(summary))
+    if summary.steps_accepted and summary.dt_smallest != summary.dt_largest:
+        if summary.dt_largest == summary.dt and summary.t_reached == summary.t_end:  # the last step only
+            print(f"  the last step is {summary.dt_smallest:.6g} s long: it lands on t_end = {summary.t_end:.6g} s, "
+                  f"which is not a multiple of dt = {summary.dt:g} s")
+        else:
+            print(f"  steps of {_fmt(summary.dt_smallest)} to {_fmt(summary.dt_largest)} s (median "
+                  f"{_fmt(summary.dt_median)} s)")
     if summary.status == "completed":
         print(f"  {verdict} (tol {summary.tol:g}): late max|g| = {_fmt(summary.late_max_abs_g)}, "
               f"late max|s| = {_fmt(summary.late_max_abs_s)}, max|s| = {_fmt(summary.max_abs_s)}; final {z}")

@@ -60,9 +60,6 @@ def cross_check(config: SystemConfig) -> list[str]:
         problems.append("no [[boundary]] variable: declare at least one, with a [[constraint]] for it")
     problems += _check_junctions(config)
     steps = config.run.t_end / config.run.dt
-    if abs(steps - round(steps)) > 1e-9 * max(1.0, steps) or round(steps) < 1:
-        problems.append(f"run.t_end: {config.run.t_end} is not a whole number of steps of run.dt = "
-                        f"{config.run.dt}; make t_end a multiple of dt")
     if not math.isfinite(steps) or steps > 1e9:
         problems.append("run.t_end / run.dt: more than 1e9 steps; increase dt or shorten t_end")
     return problems

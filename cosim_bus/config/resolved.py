@@ -32,7 +32,20 @@ class Run:
     dt: float
     t_end: float
     tol: float
-    steps: int  # t_end / dt, a whole number (checked when the file was read)
+    steps: int  # the macro steps to t_end: t_end / dt, one more where it is not a whole number
+
+    def step_end(self, k: int) -> float:
+        """The time step k ends at: (k + 1) dt, and t_end for the last step (which lands on it)."""
+        return self.t_end if k + 1 >= self.steps else (k + 1) * self.dt
+
+    def step_length(self, k: int) -> float:
+        """How long step k is: dt, and what is left to t_end for the last step."""
+        return self.t_end - k * self.dt if k + 1 >= self.steps and not self.whole else self.dt
+
+    @property
+    def whole(self) -> bool:
+        """t_end is a whole number of steps (the last step is as long as the others)."""
+        return abs(self.steps * self.dt - self.t_end) <= 1e-9 * max(1.0, self.t_end)
 
 
 @dataclass(frozen=True)

@@ -7,6 +7,7 @@ are stated here, where the fields that describe them are; :mod:`.reading` and :m
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, Literal
@@ -57,12 +58,17 @@ class RunSettings(_Table):
     """``[run]``: the macro time grid."""
 
     dt: Positive = Field(description="macro step, s")
-    t_end: Positive = Field(description="end time, s (a multiple of dt)")
+    t_end: Positive = Field(description="end time, s (where it is not a multiple of dt, the last step is shorter "
+                            "and lands on it)")
     tol: Positive = Field(1e-2, description="|s| and |g| below this on the second half count as converged")
 
     @property
     def steps(self) -> int:
-        return round(self.t_end / self.dt)
+        """The macro steps to t_end: a t_end within 1e-9 (relative) of a multiple of dt is that multiple;
+        otherwise one more, shorter step lands on it."""
+        ratio = self.t_end / self.dt
+        whole = round(ratio)
+        return int(whole) if abs(ratio - whole) <= 1e-9 * max(1.0, ratio) and whole >= 1 else math.ceil(ratio)
 
 
 class CoordinatorSettings(_Table):

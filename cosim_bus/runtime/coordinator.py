@@ -315,9 +315,11 @@ class Coordinator:
             writer.close()
         loop_s = time.perf_counter() - t_loop
         done = writer.rows - 1 if writer.rows else 0
+        reached = cfg.step_end(done - 1) if done else 0.0
+        last = cfg.step_length(done - 1) if done else math.nan  # every step kept is dt long but maybe the last
         if stopped is not None:  # at the first step not kept (the signal may land while a row is written)
             failed_step = done
-            message = (f"{stopped or 'interrupted'} at step {done} (t = {done * cfg.dt:.6g} s); results up to there "
+            message = (f"{stopped or 'interrupted'} at step {done} (t = {reached:.6g} s); results up to there "
                        "are kept")
         converged = (status == "completed" and stats.late_g < cfg.tol and stats.late_s < cfg.tol)
         queries = self.exchange.queries
@@ -327,7 +329,7 @@ class Coordinator:
             diagnosis = (self._drift(stats) if status == "completed" else "") or self._diagnosis(loop)
         summary = RunSummary(
             status=status, message=message, run_id=self.run_id, transport=self.transport_name,
-            steps=done, steps_planned=N, dt=cfg.dt, t_end=cfg.t_end, t_reached=done * cfg.dt,
+            steps=done, steps_planned=N, dt=cfg.dt, t_end=cfg.t_end, t_reached=reached,
             max_abs_g=stats.max_g, max_abs_s=stats.max_s, late_max_abs_g=stats.late_g,
             late_max_abs_s=stats.late_s, converged=converged, tol=cfg.tol,
             final_z=dict(zip(plan.boundary, (float(v) for v in z))),
@@ -335,6 +337,9 @@ class Coordinator:
             wall_s=time.perf_counter() - t_start, loop_s=loop_s,
             steps_per_s=done / loop_s if loop_s > 0 else math.nan,
             round_trips=round_trips, round_trips_per_step=round_trips / max(done, 1),
+            steps_accepted=done, steps_rejected=0,
+            dt_smallest=min(cfg.dt, last) if done > 1 else last, dt_largest=max(cfg.dt, last) if done > 1 else last,
+            dt_median=cfg.dt if done > 2 else (cfg.dt + last) / 2 if done == 2 else last,
             window_fallbacks=loop.win.fallbacks if loop is not None else 0,
             coupling=coupling.name, coupling_order=coupling.order,
             coupling_passes_per_step=coupling.passes / max(done, 1) if done else math.nan,

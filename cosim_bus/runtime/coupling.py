@@ -49,8 +49,8 @@ class Pass:
     loop starts (z_k when None). ``resend``: the subsystems to step again on a repeated pass (the others'
     steps do not depend on the guess), None for all. ``repeatable``: the subsystems with inputs keep the
     state from before the step, to repeat it; with ``sources`` the sources too. ``span``: the pass steps
-    over span * dt from t_k (a start-up pass, to a point inside the step, when below 1); the pass a step
-    keeps has span 1.
+    over span times the step's length from t_k (a start-up pass, to a point inside the step, when below 1);
+    the pass a step keeps has span 1.
     """
 
     attempt: int = 0
@@ -81,6 +81,7 @@ class Coupling:
         self._gw = {sp.name: np.hstack([sp.Gz, sp.Gy[:, self.linked]]) for sp in plan.subsystems}
         self.history: list[FloatArray] = []  # w at t_k, t_(k-1), ... (newest first)
         self.times: list[float] = []  # their times, in steps (k, k - 1, ...; start-up points in between)
+        self.frac = 1.0  # the length of the step in progress, in steps (below 1 for a last step onto t_end)
         self.passes = 0  # subsystem step evaluations, repeats counted (per step of the whole system)
         self.defects: list[float] = []  # |z_(k+1) - z the subsystems were given at t_(k+1)|, per step
         self.max_defect = 0.0
@@ -95,8 +96,10 @@ class Coupling:
         """d^j u / dt^j at t_k of the inputs of ``sp`` (one row per j) from those of w."""
         return (derivatives @ self._gw[sp.name].T).tolist()  # type: ignore[no-any-return]
 
-    def begin(self, k: int, z: FloatArray, y: FloatArray) -> Pass:
-        """The first pass of step k from (z_k, y_k)."""
+    def begin(self, k: int, z: FloatArray, y: FloatArray, frac: float = 1.0) -> Pass:
+        """The first pass of step k from (z_k, y_k); the step is ``frac`` steps long (1 but for a shorter last
+        step)."""
+        self.frac = frac
         if not self.history:
             self.history, self.times = [self.signals(z, y)], [float(k)]
         self.passes += 1
@@ -123,14 +126,14 @@ class Coupling:
 
     def _remember(self, k: int, z_new: FloatArray, y_new: FloatArray) -> None:
         self.history = [self.signals(z_new, y_new), *self.history][: self.order + 1]
-        self.times = [float(k + 1), *self.times][: self.order + 1]
+        self.times = [self.times[0] + self.frac, *self.times][: self.order + 1]
 
     def _given_at_end(self, sent: Pass) -> FloatArray:
         """z at t_(k+1) as the subsystems were given it in pass ``sent``."""
         z_k = self.history[0][: self.nz]
         if sent.derivatives is None:
             return z_k
-        return evaluate(z_k, sent.derivatives[:, : self.nz], self.dt)
+        return evaluate(z_k, sent.derivatives[:, : self.nz], self.dt * self.frac)
 
     def defect_growth(self, window: int) -> tuple[float, float, int] | None:
         """How the connection defect grew over the last ``window`` steps: (first, last, steps), for a diverging
@@ -151,7 +154,7 @@ class Hold(Coupling):
     name = "hold"
     _z: FloatArray
 
-    def begin(self, k: int, z: FloatArray, y: FloatArray) -> Pass:
+    def begin(self, k: int, z: FloatArray, y: FloatArray, frac: float = 1.0) -> Pass:
         self.passes += 1
         self._z = z
         return HELD
@@ -214,13 +217,13 @@ class Iterate(Coupling):
     def _pass(self, guess: FloatArray, attempt: int, k: int, whole: bool = False) -> Pass:
         q = min(self.order, len(self.history))
         taus, past = self.past(k, q - 1)
-        D = taylor([1.0, *taus], np.vstack([guess, past]), self.dt)
+        D = taylor([self.frac, *taus], np.vstack([guess, past]), self.dt)
         return Pass(attempt=attempt, derivatives=D, start=None if attempt == 0 else guess[: self.nz].copy(),
                     repeatable=True, resend=None if attempt == 0 or whole else self.resend, sources=whole)
 
     def _first(self, k: int, z: FloatArray) -> Pass:
         if self.order >= 2 and len(self.history) == 1 and self.sources_repeat and self.max_sweeps >= 1:
-            self._startup = _Startup(self.history[0], self.order, self.tol)
+            self._startup = _Startup(self.history[0], self.order, self.tol, self.frac)
             self.startup_passes += 1
             return self._startup.pass_(self, 0)
         return self._plain_first(k, 0)
@@ -230,7 +233,7 @@ class Iterate(Coupling):
         q = min(self.order, len(self.history) - 1)
         w = self.history[0]
         if q > 0:
-            w = evaluate(w, taylor(*self.past(k, q), self.dt), self.dt)
+            w = evaluate(w, taylor(*self.past(k, q), self.dt), self.dt * self.frac)
         self._guess, self._base = w, attempt
         self._fp = FixedPoint(w, self.tol, memory=2)
         return self._pass(w, attempt, k, whole=attempt > 0)
@@ -270,8 +273,8 @@ class Iterate(Coupling):
         if st is not None and st.found is not None:  # the points inside the step join the history
             p = st.p
             self.history = [self.history[0], *st.found[-2::-1], *self.history[1:]][: self.order + 1]
-            self.times = [self.times[0], *(k + i / p for i in range(p - 1, 0, -1)), *self.times[1:]][
-                : self.order + 1]
+            self.times = [self.times[0], *(self.times[1] + self.frac * i / p for i in range(p - 1, 0, -1)),
+                          *self.times[1:]][: self.order + 1]
 
 
 class _Startup:
@@ -282,9 +285,10 @@ class _Startup:
     (held for the first). Its values are the first guesses; from there on every pass of a sweep has the
     polynomial through the same guesses, and :class:`FixedPoint` takes the sweep's values to the next."""
 
-    def __init__(self, w0: FloatArray, p: int, tol: float) -> None:
+    def __init__(self, w0: FloatArray, p: int, tol: float, frac: float = 1.0) -> None:
         self.w0, self.p, self.tol = w0, p, tol
-        self.spans = [i / p for i in range(1, p + 1)]
+        self.spans = [i / p for i in range(1, p + 1)]  # of the step (the pass's span)
+        self.taus = [frac * s for s in self.spans]  # in steps (the polynomial's unit)
         self.guess = np.tile(w0, (p, 1))
         self.fp: FixedPoint | None = None
         self.got: list[FloatArray] = []
@@ -295,11 +299,11 @@ class _Startup:
         """The pass to the next point of the sweep."""
         i = len(self.got)
         if self.sweeps == 0:  # point by point: through z_k and the values found so far, extrapolated
-            taus, pts = [0.0, *self.spans[:i]], np.vstack([self.w0, *self.got])
+            taus, pts = [0.0, *self.taus[:i]], np.vstack([self.w0, *self.got])
             D = taylor(taus, pts, it.dt)
-            self.guess[i] = evaluate(self.w0, D, self.spans[i] * it.dt)
+            self.guess[i] = evaluate(self.w0, D, self.taus[i] * it.dt)
         else:
-            D = taylor([0.0, *self.spans], np.vstack([self.w0, self.guess]), it.dt)
+            D = taylor([0.0, *self.taus], np.vstack([self.w0, self.guess]), it.dt)
         return Pass(attempt=attempt, derivatives=D if len(D) else None,
                     start=None if attempt == 0 else self.guess[i, : it.nz].copy(),
                     repeatable=True, resend=None, sources=True, span=self.spans[i])

@@ -186,14 +186,15 @@ def _stopped_outside_the_loop(exc: Any, ready: list[Any], system: SystemFile, ou
         except (OSError, ValueError):
             pass
     if steps:  # the loop had ended; the coordinator was closing the run
-        message = f"{exc} at step {steps} (t = {steps * cfg.run.dt:.6g} s); results up to there are kept"
+        message = f"{exc} at step {steps} (t = {cfg.run.step_end(steps - 1):.6g} s); results up to there are kept"
     else:
         when = "after the handshake" if co is not None else "before the handshake was done"
         message = f"{exc} before step 0 ({when}); nothing was computed"
     summary = RunSummary(
         status="failed", message=message, run_id=co.run_id if co is not None else where.run_id,
         transport=where.transport_name, steps=steps, steps_planned=cfg.run.steps, dt=cfg.run.dt,
-        t_end=cfg.run.t_end, t_reached=steps * cfg.run.dt, max_abs_g=math.nan, max_abs_s=math.nan,
+        t_end=cfg.run.t_end, t_reached=cfg.run.step_end(steps - 1) if steps else 0.0, max_abs_g=math.nan,
+        max_abs_s=math.nan,
         late_max_abs_g=math.nan, late_max_abs_s=math.nan, converged=False, tol=cfg.run.tol, final_z={}, index={},
         wall_s=time.perf_counter() - t0, loop_s=0.0, steps_per_s=math.nan, round_trips=0,
         round_trips_per_step=0.0, failed_step=steps, config=dict(cfg.dump))

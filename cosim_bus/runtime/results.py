@@ -112,6 +112,11 @@ class RunSummary(Mapping[str, Any]):
     batches: dict[str, list[str]] = field(default_factory=dict)  # subsystems whose requests went in one query
     interruptions: list[dict[str, Any]] = field(default_factory=list)  # router losses the run rode out
     diagnosis: str = ""  # for a run that diverged or did not converge: which parameter to change
+    steps_accepted: int = 0  # macro steps kept (a step redone at another length counts once)
+    steps_rejected: int = 0  # macro steps redone at another length (none with a fixed step)
+    dt_smallest: float = math.nan  # the lengths of the steps kept, s
+    dt_largest: float = math.nan
+    dt_median: float = math.nan
     failed_step: int | None = None
     subsystem: str | None = None
     units: dict[str, str] = field(default_factory=dict)  # results column -> unit, where the ports declare one

@@ -80,7 +80,9 @@ class Stepper:
         self.maps = plan.maps
         settings = co.config.coordinator
         self.n, self.eps0, self.s_limit, self.fd = settings.n, settings.eps0, settings.s_limit, settings.fd_step
-        self.dt = co.config.run.dt
+        self.run = co.config.run
+        self.dt = co.config.run.dt  # the nominal step (the last one is shorter where t_end is not a multiple)
+        self.h = self.dt  # the length of the step in progress
         m = len(plan.outputs)
         self.d = np.concatenate([np.asarray(co.descriptions[sp.name].initial[j], dtype=float)
                                  for sp in plan.subsystems for j in range(len(sp.outputs))]
@@ -196,9 +198,12 @@ class Stepper:
 
     def begin(self, k: int) -> None:
         """Point A of step k: its first pass's step requests from the accepted state, sent at once (the
-        subsystems work on it while the driver writes the last row down)."""
+        subsystems work on it while the driver writes the last row down). The step is dt long, but for a last
+        step that lands on a t_end that is not a multiple of dt."""
         assert self.coupling is not None
-        self.sent = self.send(k, self.z, self.y, self.coupling.begin(k, self.z, self.y))
+        self.h = self.run.step_length(k)
+        ps = self.coupling.begin(k, self.z, self.y, self.h / self.dt)
+        self.sent = self.send(k, self.z, self.y, ps)
 
     def step(self, k: int) -> StepResult:
         """Every pass of step k (begun by :meth:`begin`): collect its replies and run the fast loop, then, as
@@ -229,7 +234,7 @@ class Stepper:
         self._monitor(k)
         self.coupling.accept(k, self.sent.ps, result.z, self.y)
         self.z = result.z
-        return [(k + 1) * self.dt, *self.z.tolist(), *self.s.tolist(), *self.g.tolist(), *self.y.tolist(),
+        return [self.run.step_end(k), *self.z.tolist(), *self.s.tolist(), *self.g.tolist(), *self.y.tolist(),
                 result.remnant]
 
     def send(self, k: int, z: FloatArray, y: FloatArray, ps: Pass = HELD) -> Sent:
@@ -262,7 +267,7 @@ class Stepper:
             pts = self._stencil(sp, start, y, True, h) if sp.name in early else []
             du = coupling.input_derivatives(sp, ps.derivatives) if ps.derivatives is not None and sp.inputs \
                 and coupling is not None else []
-            requests[sp.name] = pack(StepRequest, run_id=self.co.run_id, step=k, t=t, dt=self.dt * ps.span,
+            requests[sp.name] = pack(StepRequest, run_id=self.co.run_id, step=k, t=t, dt=self.h * ps.span,
                                      inputs=u.tolist(), input_derivatives=du,
                                      repeatable=ps.repeatable and (bool(sp.inputs) or ps.sources), attempt=ps.attempt,
                                      points=pts, jacobian=bool(pts) and sp.analytic,

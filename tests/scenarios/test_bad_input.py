@@ -115,8 +115,6 @@ FILE_ERRORS = {
     "n negative": (_set("coordinator.n", -3), "coordinator.n", "greater than or equal to 1"),
     "n fractional": (_set("coordinator.n", 1.5), "coordinator.n", "fractional part"),
     "lambda a string": (_set("coordinator.lambda", "fast"), "coordinator.lambda", "valid number"),
-    "t_end not a multiple of dt": (_set("run.t_end", 1.05), "run.t_end", "make t_end a multiple of dt"),
-    "t_end below dt": (_set("run.t_end", 0.05), "run.t_end", "make t_end a multiple of dt"),
     "unknown jacobian mode": (_set("coordinator.jacobian", "exact"), "coordinator.jacobian",
                               "'auto' or 'fd'"),
     "NaN initial value": (_set("boundary.0.initial", math.nan), "boundary.z.initial", "finite number"),
@@ -243,8 +241,11 @@ def test_overrides_are_validated_like_the_file():
     problems = _problems(base(), ["run.t_stop=3", "coordinator.eps0=-1", "run.dt=0.3"])
     _one_problem_starting(problems, "run.t_stop: unknown key")
     _one_problem_starting(problems, "coordinator.eps0")
-    problems = _problems(base(), ["run.dt=0.3"])
-    _one_problem_starting(problems, "run.t_end")  # 1.0 is not a multiple of 0.3
+    problems = _problems(base(), ["run.dt=-0.3"])
+    _one_problem_starting(problems, "run.dt")
+    # 1.0 is not a multiple of 0.3: the last step is shorter; below dt: one step, of t_end
+    assert parse_system(base(), ["run.dt=0.3"]).run.steps == 4
+    assert parse_system(base(), ["run.t_end=0.05"]).run.steps == 1
 
 
 def test_override_of_an_array_the_file_lacks():

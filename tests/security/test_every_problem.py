@@ -70,11 +70,11 @@ def test_a_problem_that_follows_from_another_is_listed_once():
 def test_cross_table_problems_alone_are_still_listed_together():
     raw = copy.deepcopy(GOOD)
     raw["constraint"].append({"name": "h", "outputs": {"A.q": 1.0, "X.y": 2.0}})
-    raw["run"]["t_end"] = 1.05
+    raw["run"]["t_end"] = 1.05  # not a multiple of dt: no problem, the last step lands on it
     problems = _problems(raw)
     assert "constraint.h.outputs: no subsystem named 'X' (have: A, B)" in problems
     assert any(p.startswith("there are 1 [[boundary]] variables and 2 [[constraint]] rows") for p in problems)
-    assert any(p.startswith("run.t_end: 1.05 is not a whole number of steps") for p in problems)
+    assert not any(p.startswith("run.t_end") for p in problems)
 
 
 def test_command_line_and_file_problems_in_one_error(tmp_path, capsys, monkeypatch):
