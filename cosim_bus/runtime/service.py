@@ -155,7 +155,9 @@ class SubsystemService:
         self._state = 0
         self._input_order = 0
         self._last_step: tuple[str, int, int, bytes] | None = None  # (run, step, attempt, encoded reply)
-        self._before: tuple[int, bytes] | None = None  # (step, the state before it) of a repeatable step
+        # the states before the last two repeatable steps, by step: a repeat of step k restores the one before
+        # it, also from two steps on (a step redone at another length after its two half steps)
+        self._before: dict[int, bytes] = {}
         self.served = 0
 
     # -- entry point ---------------------------------------------------------------------------------
@@ -229,7 +231,7 @@ class SubsystemService:
         desc = sub.describe()
         if not isinstance(desc, Description):
             raise _Refused("bad_description", f"{self.factory.__name__}.describe() must return a Description")
-        self._sub, self._run_id, self._state, self._last_step, self._before = sub, req.run_id, 0, None, None
+        self._sub, self._run_id, self._state, self._last_step, self._before = sub, req.run_id, 0, None, {}
         self._input_order = desc.input_order
         self._parameters.setdefault(req.run_id, dict(req.parameters))
         self._kept_from.setdefault(req.run_id, 0)
@@ -267,9 +269,9 @@ class SubsystemService:
         sub = self._check_run(req.run_id)
         if self._last_step is not None and self._last_step[:3] == (req.run_id, req.step, req.attempt):
             return self._last_step[3]  # a retried request: answer from cache, never step twice
-        repeat = req.attempt > 0 and req.step == self._state - 1
+        repeat = req.attempt > 0 and self._state - 2 <= req.step <= self._state - 1
         if repeat:
-            if self._before is None or self._before[0] != req.step:
+            if req.step not in self._before:
                 raise _Refused("no_checkpoint", f"{self.name} cannot repeat step {req.step}: it kept no state from "
                                                 "before it (the step's first pass must be sent repeatable)")
         elif req.step != self._state:
@@ -292,16 +294,17 @@ class SubsystemService:
         samples = self._charge(req.step + 1, points, req.window, req.jacobian,  # before stepping: refused,
                                anchor=[float(v) for v in req.inputs])  # no step
         if repeat:
-            assert self._before is not None
-            sub.restore_state(self._before[1])
+            sub.restore_state(self._before[req.step])
             self._state = req.step
+            self._before = {s: b for s, b in self._before.items() if s <= req.step}
         elif req.repeatable:
-            self._before = (req.step, sub.save_state())
+            self._before = {s: b for s, b in self._before.items() if s >= req.step - 1}
+            self._before[req.step] = sub.save_state()
         try:
             sub.step(float(req.t), float(req.dt), Inputs(u, req.t, rows))
         except Exception:
-            if self._before is not None and self._before[0] == req.step:
-                sub.restore_state(self._before[1])  # a failed pass leaves the state of the last completed step
+            if req.step in self._before and self._state == req.step:
+                sub.restore_state(self._before[req.step])  # a failed pass leaves the state of the last step
             raise
         self._state += 1
         if self.budget.max_queries_per_step is not None or self.budget.max_window is not None:
@@ -353,7 +356,7 @@ class SubsystemService:
         # the state before the last step, from which a repeat of it starts (coupling = "iterate"): the
         # checkpoint of the state before, written after the last pass of the step that led there
         before = self._checkpoint_path(req.run_id, req.state - 1)
-        self._before = (req.state - 1, _read_checkpoint(before).data) if req.state > 0 and before.is_file() else None
+        self._before = {req.state - 1: _read_checkpoint(before).data} if req.state > 0 and before.is_file() else {}
         self._last_step = (req.run_id, req.state - 1, saved.attempt, saved.reply) if saved.reply else None
         return encode(RestoreReply(run_id=req.run_id, subsystem=self.name, state=self._state,
                                    derivatives=self._derivatives()))

@@ -204,3 +204,26 @@ def test_attempts_are_bounded():
         StepRequest(run_id=RUN, step=0, t=0.0, dt=0.1, inputs=[1.0], attempt=65)
     with pytest.raises(ValidationError):
         StepRequest(run_id=RUN, step=0, t=0.0, dt=0.1, inputs=[1.0], input_derivatives=[[0.0]] * 5)
+
+
+def test_a_step_may_be_redone_from_two_steps_on():
+    # a step checked by its two half steps and found too long is redone shorter from the state before it
+    svc = service()
+    step(svc, 0, 1.0, repeatable=True, dt=0.5)  # the whole step: state 1
+    step(svc, 0, 1.0, attempt=1, repeatable=True, dt=0.25)  # its first half, from the state before it
+    step(svc, 1, 1.0, repeatable=True, dt=0.25)  # its second half: state 2
+    again = step(svc, 0, 1.0, attempt=2, repeatable=True, dt=0.1)  # redone shorter: state 1 again
+    assert isinstance(again, StepReply) and again.derivatives == step(service(), 0, 1.0, dt=0.1).derivatives
+    nxt = step(svc, 1, 1.0, repeatable=True, dt=0.1)  # and on from there
+    alone = service()
+    step(alone, 0, 1.0, dt=0.1)
+    assert nxt.derivatives == step(alone, 1, 1.0, dt=0.1).derivatives
+
+
+def test_no_step_is_redone_from_three_steps_on():
+    svc = service()
+    for k in range(3):
+        step(svc, k, 1.0, repeatable=True)
+    rep = step(svc, 0, 1.0, attempt=1, repeatable=True)
+    assert isinstance(rep, ErrorReply) and rep.code == "out_of_order"
+    assert isinstance(step(svc, 1, 1.0, attempt=1, repeatable=True), StepReply)  # two steps back: kept
