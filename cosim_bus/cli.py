@@ -127,7 +127,11 @@ def _print_plan(co: Any) -> None:
                        for b, z, c in zip(plan.boundary, plan.z0.tolist(), plan.consistent.tolist()))
     print(f"  boundary {bounds}; constraints {cons}")
     c = cfg.coordinator
-    print(f"  {cfg.run.steps} steps of dt = {cfg.run.dt:g} s to t = {cfg.run.t_end:g} s; "
+    r = cfg.run
+    grid = (f"error control to t = {r.t_end:g} s (rtol = {r.rtol:g}, atol = {r.atol:g}; step doubling, steps of "
+            f"{r.dt_min:.3g} to {r.dt_max:.3g} s, the first {r.dt:g} s)" if r.adaptive else
+            f"{r.steps} steps of dt = {r.dt:g} s to t = {r.t_end:g} s")
+    print(f"  {grid}; "
           f"lambda = {c.lam:g}, n = {c.n}, eps0 = {c.eps0:g}, z-query {c.zquery}"
           + (f", coupling {c.coupling} (order {c.coupling_order})" if c.coupling != "hold" else ""))
     from .runtime.diagnostics import budget_notes, extrapolation_warning, startup_note
@@ -176,7 +180,12 @@ def _finish(summary: Any, out: Path, plots_wanted: bool) -> int:
              if summary.batches else ""))
     if summary.coupling != "hold":
         print("  " + _coupling_line(summary))
-    if summary.steps_accepted and summary.dt_smallest != summary.dt_largest:
+    if math.isfinite(summary.error_estimate_final):
+        print(f"  error control: {summary.steps_accepted} steps of {_fmt(summary.dt_smallest)} to "
+              f"{_fmt(summary.dt_largest)} s (median {_fmt(summary.dt_median)} s), {summary.steps_rejected} redone "
+              f"shorter; estimated error of the outputs and boundary variables {_fmt(summary.error_estimate_final)} "
+              "at most (step doubling, in their units)")
+    elif summary.steps_accepted and summary.dt_smallest != summary.dt_largest:
         if summary.dt_largest == summary.dt and summary.t_reached == summary.t_end:  # the last step only
             print(f"  the last step is {summary.dt_smallest:.6g} s long: it lands on t_end = {summary.t_end:.6g} s, "
                   f"which is not a multiple of dt = {summary.dt:g} s")
@@ -187,7 +196,8 @@ def _finish(summary: Any, out: Path, plots_wanted: bool) -> int:
         print(f"  {verdict} (tol {summary.tol:g}): late max|g| = {_fmt(summary.late_max_abs_g)}, "
               f"late max|s| = {_fmt(summary.late_max_abs_s)}, max|s| = {_fmt(summary.max_abs_s)}; final {z}")
     else:  # the second half ("late") was not reached, or not in full: what the kept steps show
-        print(f"  kept {summary.steps} of {summary.steps_planned} steps (to t = {summary.t_reached:.6g} s): "
+        planned = f" of {summary.steps_planned}" if summary.steps_planned else ""
+        print(f"  kept {summary.steps}{planned} steps (to t = {summary.t_reached:.6g} s): "
               f"max|g| = {_fmt(summary.max_abs_g)}, max|s| = {_fmt(summary.max_abs_s)}; last {z}")
     if summary.diagnosis and summary.status == "completed":
         print(f"  {summary.diagnosis}")

@@ -29,7 +29,7 @@ def test_the_summary_is_a_mapping_of_the_keys_of_summary_json(run):
     for key, value in written.items():
         assert key in summary
         got = summary[key]
-        assert got == getattr(summary, key), key
+        assert got is getattr(summary, key), key
         if value is None and isinstance(got, float):  # JSON has no NaN: the file writes null
             assert math.isnan(got), key
         else:

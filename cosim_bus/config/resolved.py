@@ -10,6 +10,7 @@ and the plan take these.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
@@ -33,6 +34,11 @@ class Run:
     t_end: float
     tol: float
     steps: int  # the macro steps to t_end: t_end / dt, one more where it is not a whole number
+    rtol: float = 0.0  # error control (``adaptive``): the tolerances, the bounds of the step
+    atol: float = 0.0
+    dt_min: float = 0.0
+    dt_max: float = math.inf
+    adaptive: bool = False
 
     def step_end(self, k: int) -> float:
         """The time step k ends at: (k + 1) dt, and t_end for the last step (which lands on it)."""
@@ -161,12 +167,24 @@ def _link(link: str | InputLink) -> Link:
     return Link(tuple(link.terms()), float(link.offset))
 
 
+def _run(config: SystemConfig) -> Run:
+    r = config.run
+    if not r.adaptive:
+        return Run(dt=r.dt, t_end=r.t_end, tol=r.tol, steps=r.steps)
+    rtol = r.rtol if r.rtol is not None else 0.0  # atol alone: absolute only
+    atol = r.atol if r.atol is not None else 1e-6  # rtol alone: 1e-6 absolute where the values pass 0
+    bound = config.coordinator.lam / 2 if config.coordinator.coupling == "extrapolate" else r.t_end
+    return Run(dt=r.dt, t_end=r.t_end, tol=r.tol, steps=r.steps, rtol=rtol, atol=atol,
+               dt_min=r.dt_min if r.dt_min is not None else r.dt * 1e-6,
+               dt_max=r.dt_max if r.dt_max is not None else bound, adaptive=True)
+
+
 def resolve(config: SystemConfig) -> Settings:
     """The :class:`Settings` of a validated system."""
     c = config.coordinator
     return Settings(
         title=config.title,
-        run=Run(dt=config.run.dt, t_end=config.run.t_end, tol=config.run.tol, steps=config.run.steps),
+        run=_run(config),
         coordinator=CoordinatorParams(
             lam=c.lam, n=c.n, eps0=c.eps0, fd_step=c.fd_step, zquery=c.zquery, window_tol=c.window_tol,
             window_max_samples=c.window_max_samples, window_growth=c.window_growth, jacobian=c.jacobian,

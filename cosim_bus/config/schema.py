@@ -61,6 +61,24 @@ class RunSettings(_Table):
     t_end: Positive = Field(description="end time, s (where it is not a multiple of dt, the last step is shorter "
                             "and lands on it)")
     tol: Positive = Field(1e-2, description="|s| and |g| below this on the second half count as converged")
+    rtol: Positive | None = Field(None, description="relative tolerance of the recorded outputs and boundary "
+                                  "variables: with rtol or atol the macro step varies (dt is the first), each step "
+                                  "checked by step doubling and redone shorter where its error estimate exceeds "
+                                  "atol + rtol |value| over the run")
+    atol: Positive | None = Field(None, description="absolute tolerance, in the values' units (rtol alone: atol = "
+                                  "1e-6; atol alone: rtol = 0)")
+    dt_min: Positive | None = Field(None, description="the smallest step (default dt / 1e6): a step that cannot "
+                                    "meet the tolerance there ends the run as failed")
+    dt_max: Positive | None = Field(None, description="the largest step (default: t_end; lambda / 2 for coupling = "
+                                    "\"extrapolate\", where longer steps were unstable)")
+    estimator: Literal["doubling"] = Field("doubling", description="how a step's error is estimated: doubling "
+                                           "(the step against its two half steps, from the subsystems' "
+                                           "checkpoints)")
+
+    @property
+    def adaptive(self) -> bool:
+        """The macro step varies under error control."""
+        return self.rtol is not None or self.atol is not None
 
     @property
     def steps(self) -> int:

@@ -31,6 +31,7 @@ from ..errors import (
     SubsystemError,
 )
 from ..numerics.control import causes, drifting, solve_initial
+from ..numerics.stepsize import PIController, doubling_error
 from ..protocol import (
     DescribeReply,
     DescribeRequest,
@@ -38,7 +39,7 @@ from ..protocol import (
     decode,
     encode,
 )
-from ..protocol.messages import PROTOCOL_VERSION
+from ..protocol.messages import MAX_ATTEMPTS, PROTOCOL_VERSION
 from ..transport.base import Transport
 from .coupling import Coupling, coupling_problems, make_coupling, sources_that_cannot_repeat
 from .diagnostics import DriftRow, convergence_advice, drift_advice, stability_note
@@ -191,6 +192,11 @@ class Coordinator:
             raise ConfigError(problems)
         self.plan = compile_plan(self.config, self.descriptions)
         problems = coupling_problems(self.config.coordinator, self.plan, self.descriptions)
+        if self.config.run.adaptive:
+            problems += [f"subsystem.{n}: run.rtol / run.atol check each step by redoing it as two half steps from "
+                         f"the subsystems' checkpoints, but {n} cannot save and restore its state (its class "
+                         "implements no save_state / restore_state); give a fixed step (no rtol / atol)"
+                         for n, d in self.descriptions.items() if not d.capabilities.repeat]
         problems += box_problems(self.plan, self.config.coordinator, self.descriptions)
         if problems:
             raise ConfigError(problems)
@@ -200,6 +206,83 @@ class Coordinator:
         if self.plan.consistent.any():
             self.plan = dataclasses.replace(self.plan, z0=self._consistent_z0(self.plan))
         return self.plan
+
+    def _adaptive(self, loop: Stepper, emit: Callable[[list[float]], None], progress: Progress | None) -> int:
+        """Error control: each step of h is taken, then taken again as two half steps from the subsystems'
+        checkpoints; the half steps are kept when the difference (the estimate of their local error) is within
+        the tolerance per unit step, else the step is redone shorter. A PI controller sets the next h.
+        Returns the steps kept (the half steps, each a row of results.csv).
+
+        Raises
+        ------
+        NumericalError
+            When a step of dt_min cannot meet the tolerance: naming the time, the estimate and the value that
+            dominates it.
+        """
+        run, plan = self.config.run, loop.plan
+        names = [f"z.{b}" for b in plan.boundary] + list(plan.outputs)
+        order = 1 if self.config.coordinator.coupling == "hold" else self.config.coordinator.coupling_order + 1
+        control = PIController(order)
+        t, k, attempt = 0.0, 0, 0
+        h = min(run.dt, run.dt_max, run.t_end)
+        while run.t_end - t > 1e-12 * run.t_end:
+            h = min(h, run.dt_max)
+            left = run.t_end - t
+            if left <= h * (1 + 1e-9):
+                h = left  # land on t_end
+            elif left < 1.5 * h:
+                h = left / 2  # two steps to t_end rather than a sliver at the end
+            before = loop.snapshot()
+            values_before = np.concatenate([loop.z, loop.y])
+            on = 1e-6 * run.tol  # s this close to 0 at a step's ends: z is on the sliding surface there
+            off = not bool(np.all(np.abs(loop.s) <= on))
+            if attempt + 1 >= MAX_ATTEMPTS:
+                raise NumericalError(f"the step from t = {t:.6g} s was redone shorter {attempt // 2} times and its "
+                                     f"error estimate still exceeds the tolerance (now h = {h:.3g} s); loosen rtol "
+                                     "/ atol or raise run.dt_min", step=k)
+            loop.begin(k, t, h, attempt=attempt, repeatable=True)  # the whole step
+            whole = loop.step(k)
+            full = np.concatenate([whole.z, loop.y])
+            reaching = off or loop.last_saturated or not bool(np.all(np.abs(loop.s) <= on))
+            loop.restore(before)
+            loop.begin(k, t, h / 2, attempt=attempt + 1, repeatable=True)  # its first half, redone
+            first = loop.accept(k, loop.step(k))
+            loop.begin(k + 1, t + h / 2, h / 2, repeatable=True)  # its second half
+            second_step = loop.step(k + 1)
+            half = np.concatenate([second_step.z, loop.y])
+            if reaching or loop.last_saturated or not bool(np.all(np.abs(loop.s) <= on)):
+                # the reaching phase (s not 0 at one of the step's ends, the fast loop cut to eps0): z jumps or
+                # moves by n Newton steps a macro step, however long the step, so its values are not an error of
+                # the step; the outputs' are
+                nz = len(plan.boundary)
+                full[:nz], half[:nz] = values_before[:nz], values_before[:nz]
+            est = doubling_error(full, half, values_before, run.atol, run.rtol, h, order)
+            if est.norm <= 1.0 or h <= run.dt_min * (1 + 1e-9):
+                if est.norm > 1.0:
+                    loop.restore(before)
+                    loop.t = t
+                    worst = names[est.worst] if 0 <= est.worst < len(names) else "?"
+                    who = (f"boundary variable {worst[2:]}" if worst.startswith("z.") else
+                           f"output {worst} of subsystem {worst.split('.')[0]}")
+                    raise NumericalError(
+                        f"the error estimate {est.delta[est.worst]:.3g} of {who} over a step of {h:.3g} s "
+                        f"(run.dt_min) is {est.norm:.3g} times what atol = {run.atol:g}, rtol = {run.rtol:g} allow "
+                        "there: the tolerance cannot be met; loosen rtol / atol or lower run.dt_min", step=k,
+                        subsystem=None if worst.startswith("z.") else worst.split(".")[0])
+                second = loop.accept(k + 1, second_step)
+                emit(first)
+                emit(second)
+                self.control.kept(h, est.delta)
+                k, t, attempt = k + 2, second[0], 0
+                h = control.accepted(h, est.norm)
+                if progress is not None:
+                    progress(int(1000 * t / run.t_end), 1000)
+            else:
+                loop.restore(before)  # the subsystems are two steps on: the next attempt redoes step k
+                self.control.rejected += 1
+                attempt += 2
+                h = max(control.rejected(h, est.norm), run.dt_min)
+        return k
 
     def _consistent_z0(self, plan: Plan) -> FloatArray:
         """z0 with s(x_0, z0) = 0 in the boundary variables declared ``initial = "consistent"``, by z-queries at
@@ -261,8 +344,17 @@ class Coordinator:
         self.coupling = coupling
 
         def at(k: int) -> str:  # where a failure happened: the step, its pass, the time
-            return f"{k}{_at_pass(loop.attempt if loop is not None else 0)} (t = {k * cfg.dt:.6g} s)"
+            t = loop.t if loop is not None else k * cfg.dt
+            return f"{k}{_at_pass(loop.attempt if loop is not None else 0)} (t = {t:.6g} s)"
 
+        def emit(row: list[float]) -> None:
+            assert loop is not None
+            writer.write(row)
+            stats.add(row[0], loop.s, loop.g)
+            if monitor is not None:
+                monitor.row(row)
+
+        self.control = _Control()
         try:
             loop = Stepper(self, plan, coupling)
             row = loop.start(z)
@@ -270,7 +362,11 @@ class Coordinator:
             if monitor is not None:
                 monitor.row(row)
             stats.add(0.0, loop.s, loop.g)
-            if N:
+            if cfg.adaptive:
+                N = 0
+                k = self._adaptive(loop, emit, progress)
+                z = loop.z
+            elif N:
                 loop.begin(0)
             for step in range(N):
                 row = loop.accept(step, loop.step(step))
@@ -286,8 +382,10 @@ class Coordinator:
                         monitor.row(row)
                     if progress is not None:
                         progress(step + 1, N)
-            k = N
-            message = f"completed {N} steps"
+            k = N or k
+            message = f"completed {k} steps" + (f" of {_fmt_t(self.control.smallest())} to "
+                                                f"{_fmt_t(self.control.largest())} s under error control"
+                                                if cfg.adaptive else "")
             rode = self.exchange.interruptions
             if rode:
                 message += (f"; rode out {len(rode)} interruption(s) ("
@@ -316,7 +414,9 @@ class Coordinator:
         loop_s = time.perf_counter() - t_loop
         done = writer.rows - 1 if writer.rows else 0
         reached = cfg.step_end(done - 1) if done else 0.0
-        last = cfg.step_length(done - 1) if done else math.nan  # every step kept is dt long but maybe the last
+        last = cfg.step_length(done - 1) if done and not cfg.adaptive else math.nan  # dt but maybe the last
+        if cfg.adaptive:
+            reached = writer.last_t if done else 0.0
         if stopped is not None:  # at the first step not kept (the signal may land while a row is written)
             failed_step = done
             message = (f"{stopped or 'interrupted'} at step {done} (t = {reached:.6g} s); results up to there "
@@ -337,9 +437,13 @@ class Coordinator:
             wall_s=time.perf_counter() - t_start, loop_s=loop_s,
             steps_per_s=done / loop_s if loop_s > 0 else math.nan,
             round_trips=round_trips, round_trips_per_step=round_trips / max(done, 1),
-            steps_accepted=done, steps_rejected=0,
-            dt_smallest=min(cfg.dt, last) if done > 1 else last, dt_largest=max(cfg.dt, last) if done > 1 else last,
-            dt_median=cfg.dt if done > 2 else (cfg.dt + last) / 2 if done == 2 else last,
+            steps_accepted=done, steps_rejected=self.control.rejected,
+            dt_smallest=self.control.smallest() if cfg.adaptive else
+            min(cfg.dt, last) if done > 1 else last,
+            dt_largest=self.control.largest() if cfg.adaptive else max(cfg.dt, last) if done > 1 else last,
+            dt_median=self.control.median() if cfg.adaptive else
+            cfg.dt if done > 2 else (cfg.dt + last) / 2 if done == 2 else last,
+            error_estimate_max=self.control.estimate_max(), error_estimate_final=self.control.estimate_final(),
             window_fallbacks=loop.win.fallbacks if loop is not None else 0,
             coupling=coupling.name, coupling_order=coupling.order,
             coupling_passes_per_step=coupling.passes / max(done, 1) if done else math.nan,
@@ -359,6 +463,43 @@ class Coordinator:
                             "message": message, "late_max_abs_g": _finite_or_none(stats.late_g),
                             "final_z": summary.final_z})
         return summary
+
+
+def _fmt_t(v: float) -> str:
+    return f"{v:.3g}"
+
+
+class _Control:
+    """What error control did: the steps kept (their lengths, their local estimates) and those redone."""
+
+    def __init__(self) -> None:
+        self.lengths: list[float] = []  # of the steps kept (each half of a checked step)
+        self.rejected = 0
+        self.accumulated: FloatArray | None = None  # the sum of the kept steps' local estimates, per value
+        self.local_max = 0.0
+
+    def kept(self, h: float, delta: FloatArray) -> None:
+        self.lengths += [h / 2, h / 2]
+        self.accumulated = delta.copy() if self.accumulated is None else self.accumulated + delta
+        self.local_max = max(self.local_max, float(np.max(delta)) if delta.size else 0.0)
+
+    def smallest(self) -> float:
+        return min(self.lengths) if self.lengths else math.nan
+
+    def largest(self) -> float:
+        return max(self.lengths) if self.lengths else math.nan
+
+    def median(self) -> float:
+        return float(np.median(self.lengths)) if self.lengths else math.nan
+
+    def estimate_final(self) -> float:
+        """The estimate of the global error at the end: the largest sum of the kept steps' local estimates."""
+        return float(np.max(self.accumulated)) if self.accumulated is not None and self.accumulated.size \
+            else math.nan
+
+    def estimate_max(self) -> float:
+        """The largest estimate of the global error over the run (the sums only grow: the final one)."""
+        return self.estimate_final()
 
 
 def _at_pass(attempt: int) -> str:

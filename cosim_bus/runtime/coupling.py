@@ -19,8 +19,10 @@ are u = offset + Gw w, so their Taylor derivatives are Gw times those of w.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -96,14 +98,28 @@ class Coupling:
         """d^j u / dt^j at t_k of the inputs of ``sp`` (one row per j) from those of w."""
         return (derivatives @ self._gw[sp.name].T).tolist()  # type: ignore[no-any-return]
 
-    def begin(self, k: int, z: FloatArray, y: FloatArray, frac: float = 1.0) -> Pass:
+    def begin(self, k: int, z: FloatArray, y: FloatArray, frac: float = 1.0, attempt: int = 0,
+              repeatable: bool = False) -> Pass:
         """The first pass of step k from (z_k, y_k); the step is ``frac`` steps long (1 but for a shorter last
-        step)."""
+        step, or under error control). ``attempt`` and ``repeatable`` (every subsystem keeping its state, to
+        redo the step): under error control, where a step is taken again, halved or shorter."""
         self.frac = frac
         if not self.history:
             self.history, self.times = [self.signals(z, y)], [float(k)]
         self.passes += 1
-        return self._first(k, z)
+        first = self._first(k, z)
+        if attempt or repeatable:
+            first = dataclasses.replace(first, attempt=attempt, repeatable=True, sources=True)
+        return first
+
+    def save(self) -> tuple[Any, ...]:
+        """What :meth:`load` restores: the history and the defects, as they are before a step."""
+        return self.history, self.times, list(self.defects), self.max_defect
+
+    def load(self, saved: tuple[Any, ...]) -> None:
+        """The history and the defects as :meth:`save` found them (a step taken back)."""
+        self.history, self.times, defects, self.max_defect = saved
+        self.defects = list(defects)
 
     def _first(self, k: int, z: FloatArray) -> Pass:
         return HELD
@@ -114,7 +130,7 @@ class Coupling:
 
     def past(self, k: int, q: int) -> tuple[list[float], FloatArray]:
         """The newest q + 1 values of w and their times in steps from t_k (0, then negative)."""
-        return [t - k for t in self.times[: q + 1]], np.array(self.history[: q + 1])
+        return [t - self.times[0] for t in self.times[: q + 1]], np.array(self.history[: q + 1])
 
     def accept(self, k: int, sent: Pass, z_new: FloatArray, y_new: FloatArray) -> None:
         """Step k ended with (z_(k+1), y_(k+1)) from the pass ``sent``."""
@@ -154,10 +170,11 @@ class Hold(Coupling):
     name = "hold"
     _z: FloatArray
 
-    def begin(self, k: int, z: FloatArray, y: FloatArray, frac: float = 1.0) -> Pass:
+    def begin(self, k: int, z: FloatArray, y: FloatArray, frac: float = 1.0, attempt: int = 0,
+              repeatable: bool = False) -> Pass:
         self.passes += 1
         self._z = z
-        return HELD
+        return HELD if not (attempt or repeatable) else Pass(attempt=attempt, repeatable=True, sources=True)
 
     def accept(self, k: int, sent: Pass, z_new: FloatArray, y_new: FloatArray) -> None:
         if len(z_new):

@@ -30,6 +30,7 @@ class ResultsWriter:
         self._f.write(",".join(self.columns) + "\n")
         self._f.flush()
         self.rows = 0
+        self.last_t = 0.0  # the time of the last row written
 
     def write(self, row: Sequence[float]) -> None:
         """Write one row (floats in header order), at full precision (repr round-trips exactly)."""
@@ -38,6 +39,7 @@ class ResultsWriter:
         self._f.write(",".join(map(repr, row)) + "\n")
         self._f.flush()
         self.rows += 1
+        self.last_t = float(row[0])
 
     def close(self) -> None:
         """Flush, sync and close; ``rows`` is then the rows the file holds. A signal that stops a run (raised
@@ -117,6 +119,10 @@ class RunSummary(Mapping[str, Any]):
     dt_smallest: float = math.nan  # the lengths of the steps kept, s
     dt_largest: float = math.nan
     dt_median: float = math.nan
+    #: under error control: the estimate of the global error of the outputs and boundary variables, the sum
+    #: of the kept steps' local estimates (in the values' units, the largest of them); NaN with a fixed step
+    error_estimate_max: float = math.nan
+    error_estimate_final: float = math.nan
     failed_step: int | None = None
     subsystem: str | None = None
     units: dict[str, str] = field(default_factory=dict)  # results column -> unit, where the ports declare one

@@ -83,6 +83,8 @@ class Stepper:
         self.run = co.config.run
         self.dt = co.config.run.dt  # the nominal step (the last one is shorter where t_end is not a multiple)
         self.h = self.dt  # the length of the step in progress
+        self.t = 0.0  # the time the step in progress starts at
+        self.t_next = 0.0  # ... and ends at
         m = len(plan.outputs)
         self.d = np.concatenate([np.asarray(co.descriptions[sp.name].initial[j], dtype=float)
                                  for sp in plan.subsystems for j in range(len(sp.outputs))]
@@ -196,14 +198,38 @@ class Stepper:
         self.y = self.outputs()
         return [0.0, *z.tolist(), *self.s.tolist(), *self.g.tolist(), *self.y.tolist(), math.nan]
 
-    def begin(self, k: int) -> None:
+    def begin(self, k: int, t: float | None = None, h: float | None = None, attempt: int = 0,
+              repeatable: bool = False) -> None:
         """Point A of step k: its first pass's step requests from the accepted state, sent at once (the
         subsystems work on it while the driver writes the last row down). The step is dt long, but for a last
-        step that lands on a t_end that is not a multiple of dt."""
+        step that lands on a t_end that is not a multiple of dt; under error control the driver gives its
+        start ``t``, its length ``h``, and the ``attempt`` of a step taken again (every subsystem keeping its
+        state before it, ``repeatable``)."""
         assert self.coupling is not None
-        self.h = self.run.step_length(k)
-        ps = self.coupling.begin(k, self.z, self.y, self.h / self.dt)
+        if t is None or h is None:
+            self.t, self.h, self.t_next = k * self.dt, self.run.step_length(k), self.run.step_end(k)
+        else:
+            end = t + h
+            self.t, self.h = t, h
+            self.t_next = self.run.t_end if abs(end - self.run.t_end) <= 1e-12 * self.run.t_end else end
+        ps = self.coupling.begin(k, self.z, self.y, self.h / self.dt, attempt=attempt, repeatable=repeatable)
         self.sent = self.send(k, self.z, self.y, ps)
+
+    def snapshot(self) -> tuple[Any, ...]:
+        """The accepted state, for :meth:`restore` (with the coupling form's history): a step taken back."""
+        assert self.coupling is not None
+        return (self.z, self.y, self.s, self.g, self.d.copy(), self.T.copy(), self.state, dict(self.replies),
+                self.last_res, self.moved, self.last_saturated, list(self.history), self.coupling.save())
+
+    def restore(self, saved: tuple[Any, ...]) -> None:
+        """The state :meth:`snapshot` kept: the steps since are taken back (the subsystems are told so by
+        the next step's attempt, which they redo from their checkpoints)."""
+        assert self.coupling is not None
+        (self.z, self.y, self.s, self.g, d, T, self.state, self.replies, self.last_res, self.moved,
+         self.last_saturated, history, coupling) = saved
+        self.d[:], self.T[:] = d, T
+        self.history = list(history)
+        self.coupling.load(coupling)
 
     def step(self, k: int) -> StepResult:
         """Every pass of step k (begun by :meth:`begin`): collect its replies and run the fast loop, then, as
@@ -234,7 +260,7 @@ class Stepper:
         self._monitor(k)
         self.coupling.accept(k, self.sent.ps, result.z, self.y)
         self.z = result.z
-        return [self.run.step_end(k), *self.z.tolist(), *self.s.tolist(), *self.g.tolist(), *self.y.tolist(),
+        return [self.t_next, *self.z.tolist(), *self.s.tolist(), *self.g.tolist(), *self.y.tolist(),
                 result.remnant]
 
     def send(self, k: int, z: FloatArray, y: FloatArray, ps: Pass = HELD) -> Sent:
@@ -258,7 +284,7 @@ class Stepper:
         else:
             yc = wy = y
         requests = {}
-        t = k * self.dt
+        t = self.t
         coupling = self.coupling
         for sp in self.plan.subsystems:
             if ps.resend is not None and sp.name not in ps.resend:
