@@ -1,7 +1,7 @@
 """Error control against a reference: what ``[run] rtol`` / ``atol`` (step doubling, a PI controller) achieve on
 the paper example, beside the fixed step that reaches the same error.
 
-    python bench/error_control.py [--tols 1e-3,1e-4,1e-5,1e-6] [--write]
+    python bench/error_control.py [--tols 1e-3,1e-4,1e-5,1e-6] [--forms rk4:extrapolate:1,...] [--write]
 
 The case is the accuracy case of examples/paper/accuracy.py (fct = atan, lambda = 0.5, n = 20, eps0 = 1,
 consistent z0, T = 10 s); the reference is its Radau solution of the index-reduced model, taken at the run's
@@ -33,7 +33,7 @@ import accuracy as acc  # noqa: E402  (examples/paper/accuracy.py: the reference
 import time_to_accuracy as tta  # noqa: E402  (the fixed-step search and the runs over Zenoh)
 
 #: (integrator, coupling, order)
-FORMS = (("heun", "extrapolate", 1), ("rk4", "extrapolate", 1), ("rk4", "extrapolate", 2))
+FORMS = (("heun", "extrapolate", 1), ("rk4", "extrapolate", 1))
 
 
 def adaptive_sets(tol: float, integ: str, form: str, order: int, z0: float) -> list[str]:
@@ -61,13 +61,13 @@ def achieved(out: Path, sol: Any) -> float:
     return max(float(np.max(np.abs(cols[k] - ref[r]))) for k, r in (("A.y", "A.y"), ("B.y", "B.y"), ("z.z", "z")))
 
 
-def measure(tols: list[float]) -> dict[str, Any]:
+def measure(tols: list[float], forms: tuple[tuple[str, str, int], ...] = FORMS) -> dict[str, Any]:
     z0 = acc.algebraic_z(np.array([*acc.XA0, *acc.XB0]), tta.FCT)
     sol = acc.reference(tta.FCT)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
-        for integ, form, order in FORMS:
+        for integ, form, order in forms:
             for tol in tols:
                 out = work / f"{integ}{form}{order}_{tol:g}"
                 bus = cosim_run(adaptive_sets(tol, integ, form, order, z0), out, "zenoh")
@@ -109,10 +109,13 @@ def markdown(res: dict[str, Any], tols: list[float]) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--tols", default="1e-3,1e-4,1e-5,1e-6")
+    parser.add_argument("--forms", default=",".join(f"{i}:{f}:{o}" for i, f, o in FORMS),
+                        help="integrator:coupling:order, comma-separated (default: %(default)s)")
     parser.add_argument("--write", action="store_true", help="write bench/README.md and bench/error_control.json")
     args = parser.parse_args(argv)
     tols = [float(t) for t in args.tols.split(",")]
-    res = measure(tols)
+    forms = tuple((i, f, int(o)) for i, f, o in (item.split(":") for item in args.forms.split(",")))
+    res = measure(tols, forms)
     table = markdown(res, tols)
     print(table)
     if args.write:
