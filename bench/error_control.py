@@ -33,7 +33,7 @@ import accuracy as acc  # noqa: E402  (examples/paper/accuracy.py: the reference
 import time_to_accuracy as tta  # noqa: E402  (the fixed-step search and the runs over Zenoh)
 
 #: (integrator, coupling, order)
-FORMS = (("heun", "extrapolate", 1), ("rk4", "extrapolate", 1))
+FORMS = (("heun", "extrapolate", 1), ("rk4", "extrapolate", 1), ("rk4", "iterate", 2), ("rk4", "iterate", 3))
 
 
 def adaptive_sets(tol: float, integ: str, form: str, order: int, z0: float) -> list[str]:

@@ -70,11 +70,6 @@ def cross_check(config: SystemConfig) -> list[str]:
             problems.append(f"run.dt_min: {run.dt_min:g} is larger than run.dt_max = {run.dt_max:g}")
         if run.dt_min is not None and run.dt_min > run.dt:
             problems.append(f"run.dt_min: {run.dt_min:g} is larger than the first step run.dt = {run.dt:g}")
-        if config.coordinator.coupling == "iterate":
-            problems.append("run.rtol: error control by step doubling works with coordinator.coupling = \"hold\" "
-                            "or \"extrapolate\"; \"iterate\" repeats each step from its checkpoint already, which "
-                            "the doubling's half steps would have to nest in: use \"extrapolate\", or a fixed step "
-                            "(no rtol/atol) with \"iterate\"")
     steps = config.run.t_end / config.run.dt
     if not math.isfinite(steps) or steps > 1e9:
         problems.append("run.t_end / run.dt: more than 1e9 steps; increase dt or shorten t_end")

@@ -173,7 +173,9 @@ def _run(config: SystemConfig) -> Run:
         return Run(dt=r.dt, t_end=r.t_end, tol=r.tol, steps=r.steps)
     rtol = r.rtol if r.rtol is not None else 0.0  # atol alone: absolute only
     atol = r.atol if r.atol is not None else 1e-6  # rtol alone: 1e-6 absolute where the values pass 0
-    bound = config.coordinator.lam / 2 if config.coordinator.coupling == "extrapolate" else r.t_end
+    # extrapolation lost stability above lambda / 2, iteration about lambda (docs/algorithm.md, "Coupling")
+    bound = {"extrapolate": config.coordinator.lam / 2, "iterate": config.coordinator.lam}.get(
+        config.coordinator.coupling, r.t_end)
     return Run(dt=r.dt, t_end=r.t_end, tol=r.tol, steps=r.steps, rtol=rtol, atol=atol,
                dt_min=r.dt_min if r.dt_min is not None else r.dt * 1e-6,
                dt_max=r.dt_max if r.dt_max is not None else bound, adaptive=True)

@@ -70,7 +70,7 @@ class RunSettings(_Table):
     dt_min: Positive | None = Field(None, description="the smallest step (default dt / 1e6): a step that cannot "
                                     "meet the tolerance there ends the run as failed")
     dt_max: Positive | None = Field(None, description="the largest step (default: t_end; lambda / 2 for coupling = "
-                                    "\"extrapolate\", where longer steps were unstable)")
+                                    "\"extrapolate\" and lambda for \"iterate\", where longer steps were unstable)")
     estimator: Literal["doubling"] = Field("doubling", description="how a step's error is estimated: doubling "
                                            "(the step against its two half steps, from the subsystems' "
                                            "checkpoints)")

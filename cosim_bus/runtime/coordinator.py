@@ -236,17 +236,20 @@ class Coordinator:
             values_before = np.concatenate([loop.z, loop.y])
             on = 1e-6 * run.tol  # s this close to 0 at a step's ends: z is on the sliding surface there
             off = not bool(np.all(np.abs(loop.s) <= on))
-            if attempt + 1 >= MAX_ATTEMPTS:
-                raise NumericalError(f"the step from t = {t:.6g} s was redone shorter {attempt // 2} times and its "
-                                     f"error estimate still exceeds the tolerance (now h = {h:.3g} s); loosen rtol "
-                                     "/ atol or raise run.dt_min", step=k)
+            if attempt + 2 * self.config.coordinator.coupling_max_passes >= MAX_ATTEMPTS:
+                raise NumericalError(f"the step from t = {t:.6g} s was redone shorter {self.control.rejected} times "
+                                     f"in all and its error estimate still exceeds the tolerance (now h = {h:.3g} "
+                                     "s); loosen rtol / atol or raise run.dt_min", step=k)
             loop.begin(k, t, h, attempt=attempt, repeatable=True)  # the whole step
             whole = loop.step(k)
             full = np.concatenate([whole.z, loop.y])
             reaching = off or loop.last_saturated or not bool(np.all(np.abs(loop.s) <= on))
             loop.restore(before)
-            loop.begin(k, t, h / 2, attempt=attempt + 1, repeatable=True)  # its first half, redone
-            first = loop.accept(k, loop.step(k))
+            # its first half, redone (after the whole step's passes: iterate takes several)
+            loop.begin(k, t, h / 2, attempt=loop.attempt + 1, repeatable=True)
+            halved = loop.step(k)
+            used = loop.attempt  # the last attempt at step k
+            first = loop.accept(k, halved)
             loop.begin(k + 1, t + h / 2, h / 2, repeatable=True)  # its second half
             second_step = loop.step(k + 1)
             half = np.concatenate([second_step.z, loop.y])
@@ -280,7 +283,7 @@ class Coordinator:
             else:
                 loop.restore(before)  # the subsystems are two steps on: the next attempt redoes step k
                 self.control.rejected += 1
-                attempt += 2
+                attempt = used + 1
                 h = max(control.rejected(h, est.norm), run.dt_min)
         return k
 
@@ -340,7 +343,8 @@ class Coordinator:
             monitor.status({"run_id": self.run_id, "status": "running", "step": 0, "steps_planned": N})
         loop: Stepper | None = None
         coupling = make_coupling(self.config.coordinator, plan, cfg.dt,
-                                 sources_repeat=not sources_that_cannot_repeat(plan, self.descriptions))
+                                 sources_repeat=not sources_that_cannot_repeat(plan, self.descriptions),
+                                 startup=not cfg.adaptive)
         self.coupling = coupling
 
         def at(k: int) -> str:  # where a failure happened: the step, its pass, the time

@@ -107,7 +107,7 @@ class Coupling:
         if not self.history:
             self.history, self.times = [self.signals(z, y)], [float(k)]
         self.passes += 1
-        first = self._first(k, z)
+        first = self._first(k, z, attempt)
         if attempt or repeatable:
             first = dataclasses.replace(first, attempt=attempt, repeatable=True, sources=True)
         return first
@@ -121,7 +121,7 @@ class Coupling:
         self.history, self.times, defects, self.max_defect = saved
         self.defects = list(defects)
 
-    def _first(self, k: int, z: FloatArray) -> Pass:
+    def _first(self, k: int, z: FloatArray, attempt: int = 0) -> Pass:
         return HELD
 
     def again(self, k: int, sent: Pass, z_new: FloatArray, y_new: FloatArray, saturated: bool) -> Pass | None:
@@ -190,7 +190,7 @@ class Extrapolate(Coupling):
 
     name = "extrapolate"
 
-    def _first(self, k: int, z: FloatArray) -> Pass:
+    def _first(self, k: int, z: FloatArray, attempt: int = 0) -> Pass:
         q = min(self.order, len(self.history) - 1)
         if q == 0:
             return HELD
@@ -238,12 +238,13 @@ class Iterate(Coupling):
         return Pass(attempt=attempt, derivatives=D, start=None if attempt == 0 else guess[: self.nz].copy(),
                     repeatable=True, resend=None if attempt == 0 or whole else self.resend, sources=whole)
 
-    def _first(self, k: int, z: FloatArray) -> Pass:
-        if self.order >= 2 and len(self.history) == 1 and self.sources_repeat and self.max_sweeps >= 1:
+    def _first(self, k: int, z: FloatArray, attempt: int = 0) -> Pass:
+        if self.order >= 2 and len(self.history) == 1 and self.sources_repeat and self.max_sweeps >= 1 and \
+                not attempt:
             self._startup = _Startup(self.history[0], self.order, self.tol, self.frac)
             self.startup_passes += 1
             return self._startup.pass_(self, 0)
-        return self._plain_first(k, 0)
+        return self._plain_first(k, attempt)
 
     def _plain_first(self, k: int, attempt: int) -> Pass:
         # the guess: the polynomial through the past values, at t_(k+1) (held at the first step)
@@ -346,10 +347,15 @@ class _Startup:
 FORMS: dict[str, type[Coupling]] = {"hold": Hold, "extrapolate": Extrapolate, "iterate": Iterate}
 
 
-def make_coupling(settings: CoordinatorParams, plan: Plan, dt: float, sources_repeat: bool = False) -> Coupling:
+def make_coupling(settings: CoordinatorParams, plan: Plan, dt: float, sources_repeat: bool = False,
+                  startup: bool = True) -> Coupling:
     """The coupling form ``settings.coupling`` for the run (``sources_repeat``: the subsystems without inputs
-    can repeat steps too)."""
-    return FORMS[settings.coupling](settings, plan, dt, sources_repeat)
+    can repeat steps too; ``startup``: iterate's first step may start up over parts of it, which error control,
+    starting with short steps anyway, does without)."""
+    form = FORMS[settings.coupling](settings, plan, dt, sources_repeat)
+    if not startup and isinstance(form, Iterate):
+        form.max_sweeps = 0
+    return form
 
 
 def coupling_problems(settings: CoordinatorParams, plan: Plan,

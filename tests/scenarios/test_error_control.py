@@ -59,6 +59,18 @@ def test_the_error_is_held_to_the_tolerance_and_estimated(tmp_path, reference, t
     assert summary.dt_largest <= 0.25  # lambda / 2 for extrapolate
 
 
+@pytest.mark.parametrize("order", [2, 3])
+def test_iterate_holds_the_error_to_the_tolerance_in_few_steps(tmp_path, reference, order):
+    summary = run_memory(load_system(COUPLING, [f"coordinator.coupling_order={order}", "run.rtol=1e-4",
+                                                "run.atol=1e-4"]), tmp_path)
+    assert summary.status == "completed" and summary.coupling == "iterate"
+    error = achieved(reference, tmp_path)
+    assert 0.1 * 1e-4 <= error <= 3 * 1e-4, error
+    assert 0.5 * error <= summary.error_estimate_final <= 20 * error
+    assert summary.coupling_startup_passes == 0  # error control starts short instead
+    assert summary.dt_largest <= 0.5 / 2  # the step is bounded by lambda, a kept step is half of it
+
+
 def test_a_tighter_tolerance_takes_more_and_shorter_steps_for_a_smaller_error(tmp_path, reference):
     loose = run_memory(load_system(COUPLING, [*EXTRAPOLATE, "run.rtol=1e-3", "run.atol=1e-3"]), tmp_path / "a")
     tight = run_memory(load_system(COUPLING, [*EXTRAPOLATE, "run.rtol=1e-4", "run.atol=1e-4"]), tmp_path / "b")
@@ -90,8 +102,6 @@ def test_a_tolerance_that_cannot_be_met_at_dt_min_fails_naming_what_and_keeps_th
     (["run.dt_min=1e-3"], "run.dt_min: bounds a step that varies; give run.rtol and/or run.atol too"),
     (["run.rtol=1e-3", "run.dt_min=0.05", "run.dt_max=0.01"], "run.dt_min: 0.05 is larger than run.dt_max = 0.01"),
     (["run.rtol=1e-3", "run.dt_min=0.5"], "run.dt_min: 0.5 is larger than the first step run.dt = 0.1"),
-    (["run.rtol=1e-3"], 'run.rtol: error control by step doubling works with coordinator.coupling = "hold" or '
-                        '"extrapolate"'),
     (["run.rtol=1e-3", "run.estimator=defect"], "run.estimator: input should be 'doubling'"),
 ])
 def test_bad_settings_are_configuration_errors_naming_the_key(overrides, problem):
