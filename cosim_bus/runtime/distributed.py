@@ -16,6 +16,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
 from contextlib import ExitStack
@@ -59,6 +60,8 @@ def _quiet(_: str) -> None:
 
 #: A service's lease on its link, in ms: if it hangs, its liveliness token goes within about 2 s.
 SERVICE_LEASE_MS = 2000
+#: The most seconds a stopping service waits for its session to close before it ends anyway.
+TEARDOWN_S = 10.0
 
 
 # -- reachability ------------------------------------------------------------------------------------------
@@ -147,9 +150,25 @@ def serve(target: str, name: str | Sequence[str], run_id: str, bus: BusOptions, 
             if parent_pid is not None and os.getppid() != parent_pid:
                 report(f"cosim serve: the process that started it (pid {parent_pid}) has ended; stopping")
                 break
-    for service in services:
-        refused = f" ({service.refused_over_budget} refused over budget)" if limits else ""
-        report(f"cosim serve: {service.name} stopped after {service.served} requests{refused}")
+        closed = threading.Event()
+
+        def stopped(note: str = "") -> None:
+            for service in services:
+                refused = f" ({service.refused_over_budget} refused over budget)" if limits else ""
+                report(f"cosim serve: {service.name} stopped after {service.served} requests{refused}{note}")
+
+        def bounded_teardown() -> None:
+            # undeclaring and closing the session can wait long for a router that is gone (its parent, killed,
+            # was the router): the service has nothing left to keep, so it ends without waiting past the bound
+            if not closed.wait(TEARDOWN_S):
+                stopped(f"; its session did not close within {TEARDOWN_S:g} s (the router is gone), so it ends "
+                        "without waiting for it")
+                sys.stdout.flush()
+                os._exit(0)
+
+        threading.Thread(target=bounded_teardown, name="teardown", daemon=True).start()
+    closed.set()
+    stopped()
     return 0
 
 
