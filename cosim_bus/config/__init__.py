@@ -58,7 +58,7 @@ from .checks import cross_check
 from .explain import cross_check_salvaged, explain
 from .overrides import apply_overrides
 from .reading import loads, read_text
-from .resolved import Settings, resolve
+from .resolved import Settings, SystemFile, resolve
 from .schema import (
     MAX_DEPTH,
     MAX_FILE_BYTES,
@@ -72,7 +72,6 @@ from .schema import (
     RunSettings,
     SubsystemSpec,
     SystemConfig,
-    SystemFile,
 )
 from .values import check_values
 

@@ -10,16 +10,18 @@ and the plan take these.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
 from .schema import InputLink, SystemConfig
 
 __all__ = ["Settings", "Run", "CoordinatorParams", "Link", "Subsystem", "Boundary", "Constraint", "Bond", "Junction",
-           "resolve"]
+           "resolve", "SystemFile"]
 
 
 def _frozen(mapping: Mapping[str, Any]) -> Mapping[str, Any]:
@@ -204,3 +206,20 @@ def resolve(config: SystemConfig) -> Settings:
                                             b.initial) for b in j.bonds)) for j in config.junctions),
         dump=config.model_dump(mode="json", by_alias=True),
     )
+
+
+@dataclass(frozen=True)
+class SystemFile:
+    """A validated system and where it came from (relative ``source`` paths resolve against it)."""
+
+    config: SystemConfig
+    path: Path | None = None
+
+    @property
+    def base_dir(self) -> Path:
+        return self.path.parent if self.path is not None else Path.cwd()
+
+    @functools.cached_property
+    def settings(self) -> Settings:
+        """The system resolved into the frozen settings the runtime uses (once)."""
+        return resolve(self.config)

@@ -6,18 +6,12 @@ are stated here, where the fields that describe them are; :mod:`.reading` and :m
 
 from __future__ import annotations
 
-import functools
 import math
-from dataclasses import dataclass
-from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
 from ..protocol.codec import MAX_MESSAGE_BYTES
-
-if TYPE_CHECKING:
-    from .resolved import Settings
 
 __all__ = [
     "RunSettings",
@@ -29,7 +23,6 @@ __all__ = [
     "BondSpec",
     "JunctionSpec",
     "SystemConfig",
-    "SystemFile",
     "MAX_FILE_BYTES",
     "MAX_DEPTH",
     "MAX_PARAMETER_VALUES",
@@ -226,26 +219,6 @@ class SystemConfig(_Table):
 
     def subsystem(self, name: str) -> SubsystemSpec:
         return next(s for s in self.subsystems if s.name == name)
-
-
-@dataclass(frozen=True)
-class SystemFile:
-    """A validated system and where it came from (relative ``source`` paths resolve against it)."""
-
-    config: SystemConfig
-    path: Path | None = None
-
-    @property
-    def base_dir(self) -> Path:
-        return self.path.parent if self.path is not None else Path.cwd()
-
-    @functools.cached_property
-    def settings(self) -> Settings:
-        """The system resolved into the frozen settings the runtime uses (once)."""
-        from .resolved import resolve
-
-        return resolve(self.config)
-
 
 
 #: The array tables ([[subsystem]], ...): their entries are chosen by name.

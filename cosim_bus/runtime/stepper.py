@@ -19,28 +19,43 @@ forms (:mod:`.zforms`) use the state and :meth:`Stepper.outputs`, :meth:`Stepper
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, cast
+from typing import Any, Protocol, cast
 
 import numpy as np
 from numpy.typing import NDArray
 
+from ..config.resolved import Settings
 from ..errors import DivergenceError, NumericalError, SingularJacobianError, SubsystemError
 from ..numerics import fd_steps
 from ..numerics.control import StepRecord, growing
-from ..protocol import StepReply, StepRequest, TopReply, TopRequest, pack
+from ..protocol import DescribeReply, StepReply, StepRequest, TopReply, TopRequest, pack
 from .coupling import HELD, Coupling, Pass
+from .exchange import Exchange
 from .plan import Plan, SubsystemPlan
 from .zforms import make_form
 from .zquery import Windows, absorb, check_finite, stencil
 
-if TYPE_CHECKING:
-    from .coordinator import Coordinator
-
-__all__ = ["Stepper", "StepResult", "Sent"]
+__all__ = ["Stepper", "StepResult", "Sent", "Run"]
 
 FloatArray = NDArray[np.float64]
+
+
+class Run(Protocol):
+    """What a stepper needs of the run it steps (the coordinator, after its handshake)."""
+
+    @property
+    def run_id(self) -> str: ...
+
+    @property
+    def exchange(self) -> Exchange: ...  # every message to the subsystems goes through it
+
+    @property
+    def config(self) -> Settings: ...
+
+    @property
+    def descriptions(self) -> Mapping[str, DescribeReply]: ...
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,7 +87,7 @@ class Sent:
 class Stepper:
     """The per-step state of one run: the latest derivatives, top values and outputs."""
 
-    def __init__(self, co: Coordinator, plan: Plan, coupling: Coupling | None = None) -> None:
+    def __init__(self, co: Run, plan: Plan, coupling: Coupling | None = None) -> None:
         self.co = co
         self.coupling = coupling  # None: a stepper that only queries (no step is taken)
         self.exchange = co.exchange
