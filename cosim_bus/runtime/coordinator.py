@@ -225,6 +225,14 @@ class Coordinator:
         control = PIController(order)
         t, k, attempt = 0.0, 0, 0
         h = min(run.dt, run.dt_max, run.t_end)
+        on = 1e-6 * run.tol  # s this close to 0 at a step's ends: z is on the sliding surface there
+
+        def on_surface() -> bool:
+            return bool(np.all(np.abs(loop.s) <= on))
+
+        def sliding() -> bool:  # at the end of the pass just taken
+            return not loop.last_saturated and on_surface()
+
         while run.t_end - t > 1e-12 * run.t_end:
             h = min(h, run.dt_max)
             left = run.t_end - t
@@ -234,8 +242,7 @@ class Coordinator:
                 h = left / 2  # two steps to t_end rather than a sliver at the end
             before = loop.snapshot()
             values_before = np.concatenate([loop.z, loop.y])
-            on = 1e-6 * run.tol  # s this close to 0 at a step's ends: z is on the sliding surface there
-            off = not bool(np.all(np.abs(loop.s) <= on))
+            off = not on_surface()
             if attempt + 2 * self.config.coordinator.coupling_max_passes >= MAX_ATTEMPTS:
                 raise NumericalError(f"the step from t = {t:.6g} s was redone shorter {self.control.rejected} times "
                                      f"in all and its error estimate still exceeds the tolerance (now h = {h:.3g} "
@@ -243,7 +250,7 @@ class Coordinator:
             loop.begin(k, t, h, attempt=attempt, repeatable=True)  # the whole step
             whole = loop.step(k)
             full = np.concatenate([whole.z, loop.y])
-            reaching = off or loop.last_saturated or not bool(np.all(np.abs(loop.s) <= on))
+            reaching = off or not sliding()
             loop.restore(before)
             # its first half, redone (after the whole step's passes: iterate takes several)
             loop.begin(k, t, h / 2, attempt=loop.attempt + 1, repeatable=True)
@@ -253,7 +260,7 @@ class Coordinator:
             loop.begin(k + 1, t + h / 2, h / 2, repeatable=True)  # its second half
             second_step = loop.step(k + 1)
             half = np.concatenate([second_step.z, loop.y])
-            if reaching or loop.last_saturated or not bool(np.all(np.abs(loop.s) <= on)):
+            if reaching or not sliding():
                 # the reaching phase (s not 0 at one of the step's ends, the fast loop cut to eps0): z jumps or
                 # moves by n Newton steps a macro step, however long the step, so its values are not an error of
                 # the step; the outputs' are
@@ -347,6 +354,9 @@ class Coordinator:
                                  startup=not cfg.adaptive)
         self.coupling = coupling
 
+        def now() -> int:  # the step in progress
+            return loop.k if loop is not None else 0
+
         def at(k: int) -> str:  # where a failure happened: the step, its pass, the time
             t = loop.t if loop is not None else k * cfg.dt
             return f"{k}{_at_pass(loop.attempt if loop is not None else 0)} (t = {t:.6g} s)"
@@ -361,34 +371,25 @@ class Coordinator:
         self.control = _Control()
         try:
             loop = Stepper(self, plan, coupling)
-            row = loop.start(z)
-            writer.write(row)
-            if monitor is not None:
-                monitor.row(row)
-            stats.add(0.0, loop.s, loop.g)
+            emit(loop.start(z))
             if cfg.adaptive:
                 N = 0
                 k = self._adaptive(loop, emit, progress)
-                z = loop.z
-            elif N:
-                loop.begin(0)
-            for step in range(N):
-                row = loop.accept(step, loop.step(step))
-                z = loop.z
-                try:
-                    if step + 1 < N:
-                        k = step + 1
-                        loop.begin(k)  # the subsystems work on the next step ...
-                finally:  # ... while this one is written down (and it is, even if the sending failed)
-                    writer.write(row)
-                    stats.add(row[0], loop.s, loop.g)
-                    if monitor is not None:
-                        monitor.row(row)
-                    if progress is not None:
-                        progress(step + 1, N)
-            k = N or k
-            message = f"completed {k} steps" + (f" of {_fmt_t(self.control.smallest())} to "
-                                                f"{_fmt_t(self.control.largest())} s under error control"
+            else:
+                if N:
+                    loop.begin(0)
+                for step in range(N):
+                    row = loop.accept(step, loop.step(step))
+                    try:
+                        if step + 1 < N:
+                            loop.begin(step + 1)  # the subsystems work on the next step ...
+                    finally:  # ... while this one is written down (and it is, even if the sending failed)
+                        emit(row)
+                        if progress is not None:
+                            progress(step + 1, N)
+                k = N
+            message = f"completed {k} steps" + (f" of {self.control.smallest():.3g} to "
+                                                f"{self.control.largest():.3g} s under error control"
                                                 if cfg.adaptive else "")
             rode = self.exchange.interruptions
             if rode:
@@ -396,31 +397,31 @@ class Coordinator:
                             + ", ".join(f"{'router' if i['cause'] == 'router' else i['cause']} lost at step "
                                         f"{i['step']} for {i['seconds']:.2f} s" for i in rode) + ")")
         except NonFiniteOutputError as exc:
-            status, failed_step, culprit = "diverged", k, exc.subsystem
-            message = f"diverged at step {at(k)}: {exc}{self._unstable()}"
+            status, failed_step, culprit = "diverged", now(), exc.subsystem
+            message = f"diverged at step {at(now())}: {exc}{self._unstable()}"
         except DivergenceError as exc:
-            status, failed_step, culprit = "diverged", k, exc.subsystem
-            message = (f"diverged at step {at(k)}: {exc}. "
+            status, failed_step, culprit = "diverged", now(), exc.subsystem
+            message = (f"diverged at step {at(now())}: {exc}. "
                        f"{self._unstable(lead='') or self._diagnosis(loop)}")
         except NumericalError as exc:
-            status, failed_step, culprit = "failed", k, exc.subsystem
-            message = f"failed at step {at(k)}: {exc}"
+            status, failed_step, culprit = "failed", now(), exc.subsystem
+            message = f"failed at step {at(now())}: {exc}"
         except SubsystemError as exc:
-            status, failed_step, culprit = "failed", k, exc.subsystem
-            message = f"failed at step {at(k)}: {exc}"
+            status, failed_step, culprit = "failed", now(), exc.subsystem
+            message = f"failed at step {at(now())}: {exc}"
         except CosimError as exc:
-            status, failed_step = "failed", k
-            message = f"failed at step {at(k)}: {exc}"
+            status, failed_step = "failed", now()
+            message = f"failed at step {at(now())}: {exc}"
         except KeyboardInterrupt as exc:  # Ctrl-C, or a signal that stops the run (its name in exc)
-            status, failed_step, stopped = "failed", k, exc
+            status, failed_step, stopped = "failed", now(), exc
         finally:
             writer.close()
         loop_s = time.perf_counter() - t_loop
+        if loop is not None:
+            z = loop.z  # the last step kept
         done = writer.rows - 1 if writer.rows else 0
-        reached = cfg.step_end(done - 1) if done else 0.0
+        reached = (writer.last_t if cfg.adaptive else cfg.step_end(done - 1)) if done else 0.0
         last = cfg.step_length(done - 1) if done and not cfg.adaptive else math.nan  # dt but maybe the last
-        if cfg.adaptive:
-            reached = writer.last_t if done else 0.0
         if stopped is not None:  # at the first step not kept (the signal may land while a row is written)
             failed_step = done
             message = (f"{stopped or 'interrupted'} at step {done} (t = {reached:.6g} s); results up to there "
@@ -447,7 +448,7 @@ class Coordinator:
             dt_largest=self.control.largest() if cfg.adaptive else max(cfg.dt, last) if done > 1 else last,
             dt_median=self.control.median() if cfg.adaptive else
             cfg.dt if done > 2 else (cfg.dt + last) / 2 if done == 2 else last,
-            error_estimate_max=self.control.estimate_max(), error_estimate_final=self.control.estimate_final(),
+            error_estimate_max=self.control.estimate_final(), error_estimate_final=self.control.estimate_final(),
             window_fallbacks=loop.win.fallbacks if loop is not None else 0,
             coupling=coupling.name, coupling_order=coupling.order,
             coupling_passes_per_step=coupling.passes / max(done, 1) if done else math.nan,
@@ -469,10 +470,6 @@ class Coordinator:
         return summary
 
 
-def _fmt_t(v: float) -> str:
-    return f"{v:.3g}"
-
-
 class _Control:
     """What error control did: the steps kept (their lengths, their local estimates) and those redone."""
 
@@ -480,12 +477,10 @@ class _Control:
         self.lengths: list[float] = []  # of the steps kept (each half of a checked step)
         self.rejected = 0
         self.accumulated: FloatArray | None = None  # the sum of the kept steps' local estimates, per value
-        self.local_max = 0.0
 
     def kept(self, h: float, delta: FloatArray) -> None:
         self.lengths += [h / 2, h / 2]
         self.accumulated = delta.copy() if self.accumulated is None else self.accumulated + delta
-        self.local_max = max(self.local_max, float(np.max(delta)) if delta.size else 0.0)
 
     def smallest(self) -> float:
         return min(self.lengths) if self.lengths else math.nan
@@ -497,13 +492,10 @@ class _Control:
         return float(np.median(self.lengths)) if self.lengths else math.nan
 
     def estimate_final(self) -> float:
-        """The estimate of the global error at the end: the largest sum of the kept steps' local estimates."""
+        """The estimate of the global error at the end: the largest sum of the kept steps' local estimates (the
+        sums only grow, so it is also the largest over the run: summary.json's error_estimate_max)."""
         return float(np.max(self.accumulated)) if self.accumulated is not None and self.accumulated.size \
             else math.nan
-
-    def estimate_max(self) -> float:
-        """The largest estimate of the global error over the run (the sums only grow: the final one)."""
-        return self.estimate_final()
 
 
 def _at_pass(attempt: int) -> str:

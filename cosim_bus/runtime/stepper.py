@@ -37,12 +37,12 @@ from .plan import Plan, SubsystemPlan
 from .zforms import make_form
 from .zquery import Windows, absorb, check_finite, stencil
 
-__all__ = ["Stepper", "StepResult", "Sent", "Run"]
+__all__ = ["Stepper", "StepResult", "Sent", "SteppedRun"]
 
 FloatArray = NDArray[np.float64]
 
 
-class Run(Protocol):
+class SteppedRun(Protocol):
     """What a stepper needs of the run it steps (the coordinator, after its handshake)."""
 
     @property
@@ -87,7 +87,7 @@ class Sent:
 class Stepper:
     """The per-step state of one run: the latest derivatives, top values and outputs."""
 
-    def __init__(self, co: Run, plan: Plan, coupling: Coupling | None = None) -> None:
+    def __init__(self, co: SteppedRun, plan: Plan, coupling: Coupling | None = None) -> None:
         self.co = co
         self.coupling = coupling  # None: a stepper that only queries (no step is taken)
         self.exchange = co.exchange
@@ -98,6 +98,7 @@ class Stepper:
         self.run = co.config.run
         self.dt = co.config.run.dt  # the nominal step (the last one is shorter where t_end is not a multiple)
         self.h = self.dt  # the length of the step in progress
+        self.k = 0  # the step in progress (its index in the protocol)
         self.t = 0.0  # the time the step in progress starts at
         self.t_next = 0.0  # ... and ends at
         m = len(plan.outputs)
@@ -221,6 +222,7 @@ class Stepper:
         start ``t``, its length ``h``, and the ``attempt`` of a step taken again (every subsystem keeping its
         state before it, ``repeatable``)."""
         assert self.coupling is not None
+        self.k = k
         if t is None or h is None:
             self.t, self.h, self.t_next = k * self.dt, self.run.step_length(k), self.run.step_end(k)
         else:

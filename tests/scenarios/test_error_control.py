@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -134,4 +135,4 @@ def test_the_summary_of_a_fixed_step_has_the_step_counts_and_no_estimate(tmp_pat
     saved = json.loads((tmp_path / "summary.json").read_text())
     assert saved["steps_accepted"] == 10 and saved["steps_rejected"] == 0
     assert saved["dt_smallest"] == saved["dt_largest"] == saved["dt_median"] == 0.1
-    assert saved["error_estimate_final"] is None and summary.error_estimate_max != summary.error_estimate_max
+    assert saved["error_estimate_final"] is None and math.isnan(summary.error_estimate_max)
