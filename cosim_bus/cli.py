@@ -128,9 +128,11 @@ def _print_plan(co: Any) -> None:
     print(f"  boundary {bounds}; constraints {cons}")
     c = cfg.coordinator
     r = cfg.run
-    grid = (f"error control to t = {r.t_end:g} s (rtol = {r.rtol:g}, atol = {r.atol:g}; step doubling, steps of "
-            f"{r.dt_min:.3g} to {r.dt_max:.3g} s, the first {r.dt:g} s)" if r.adaptive else
-            f"{r.steps} steps of dt = {r.dt:g} s to t = {r.t_end:g} s")
+    how = {"doubling": "step doubling", "defect": "the defect estimate"}[co.estimator]
+    rows = f", a row every {r.output_interval:g} s" if r.output_interval else ""
+    grid = (f"error control to t = {r.t_end:g} s (rtol = {r.rtol:g}, atol = {r.atol:g}; {how}, steps of "
+            f"{r.dt_min:.3g} to {r.dt_max:.3g} s, the first {r.dt:g} s{rows})" if r.adaptive else
+            f"{r.steps} steps of dt = {r.dt:g} s to t = {r.t_end:g} s{rows}")
     print(f"  {grid}; "
           f"lambda = {c.lam:g}, n = {c.n}, eps0 = {c.eps0:g}, z-query {c.zquery}"
           + (f", coupling {c.coupling} (order {c.coupling_order})" if c.coupling != "hold" else ""))
@@ -142,6 +144,11 @@ def _print_plan(co: Any) -> None:
     if note:
         print(f"  {note}")
 
+    if r.adaptive and not co.repeat:
+        cannot = ", ".join(n for n, d in co.descriptions.items() if not d.capabilities.repeat)
+        print(f"  prediction only: {cannot} cannot redo a step (no checkpoints), so no step is taken back: the "
+              f"first step is {max(r.dt * 1e-3, r.dt_min):.3g} s, the estimate of each step sets the next one, and "
+              "a step over the tolerance is kept and counted")
     warning = extrapolation_warning(c, cfg.run.dt)
     if warning:
         print(f"  {warning}")
@@ -180,18 +187,22 @@ def _finish(summary: Any, out: Path, plots_wanted: bool) -> int:
              if summary.batches else ""))
     if summary.coupling != "hold":
         print("  " + _coupling_line(summary))
-    if math.isfinite(summary.error_estimate_final):
+    adaptive = bool(summary.config.get("run", {}).get("rtol") or summary.config.get("run", {}).get("atol"))
+    if adaptive:
         print(f"  error control: {summary.steps_accepted} steps of {_fmt(summary.dt_smallest)} to "
               f"{_fmt(summary.dt_largest)} s (median {_fmt(summary.dt_median)} s), {summary.steps_rejected} redone "
-              f"shorter; estimated error of the outputs and boundary variables {_fmt(summary.error_estimate_final)} "
-              "at most (step doubling, in their units)")
-    elif summary.steps_accepted and summary.dt_smallest != summary.dt_largest:
-        if summary.dt_largest == summary.dt and summary.t_reached == summary.t_end:  # the last step only
-            print(f"  the last step is {summary.dt_smallest:.6g} s long: it lands on t_end = {summary.t_end:.6g} s, "
-                  f"which is not a multiple of dt = {summary.dt:g} s")
-        else:
-            print(f"  steps of {_fmt(summary.dt_smallest)} to {_fmt(summary.dt_largest)} s (median "
-                  f"{_fmt(summary.dt_median)} s)")
+              f"shorter" + (f", {summary.steps_over_tolerance} kept over the tolerance (prediction only)"
+                            if summary.steps_over_tolerance else "") + f"; {_estimate(summary)}")
+    else:
+        if summary.steps_accepted and summary.dt_smallest != summary.dt_largest:
+            if summary.dt_largest == summary.dt and summary.t_reached == summary.t_end:  # the last step only
+                print(f"  the last step is {summary.dt_smallest:.6g} s long: it lands on t_end = "
+                      f"{summary.t_end:.6g} s, which is not a multiple of dt = {summary.dt:g} s")
+            else:
+                print(f"  steps of {_fmt(summary.dt_smallest)} to {_fmt(summary.dt_largest)} s (median "
+                      f"{_fmt(summary.dt_median)} s)")
+        if math.isfinite(summary.error_estimate_max):
+            print(f"  {_estimate(summary)}; give run.rtol / run.atol to control it")
     if summary.status == "completed":
         print(f"  {verdict} (tol {summary.tol:g}): late max|g| = {_fmt(summary.late_max_abs_g)}, "
               f"late max|s| = {_fmt(summary.late_max_abs_s)}, max|s| = {_fmt(summary.max_abs_s)}; final {z}")
@@ -204,6 +215,17 @@ def _finish(summary: Any, out: Path, plots_wanted: bool) -> int:
     files = ["results.csv", "summary.json"] + [p.name for p in plots]
     print(f"  results in {out}/: {', '.join(files)}")
     return 0 if summary.status == "completed" else 1
+
+
+def _estimate(summary: Any) -> str:
+    """The error estimate of a run, in words: of what, how, how large."""
+    if summary.error_estimate_of == "inputs":
+        how = "held" if summary.coupling == "hold" else "extrapolated"
+        return (f"estimated error: inputs off by up to {_fmt(summary.error_estimate_max)} from z {how} over each "
+                "step (the coupling's defect, in the boundary variables' units; not the subsystems' own error)")
+    how = "step doubling" if summary.estimator == "doubling" else "the iterated coupling's defect"
+    return (f"estimated error of the outputs and boundary variables {_fmt(summary.error_estimate_final)} at most "
+            f"({how}, in their units)")
 
 
 def _coupling_line(summary: Any) -> str:

@@ -25,6 +25,7 @@ in the resolved system (``"config"``), and for a hand-written constraint the uni
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import warnings
 from collections.abc import Mapping, Sequence
@@ -34,14 +35,15 @@ from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
-from .runtime.results import PLOT_FILES, read_results
+from .runtime.results import PLOT_FILES, STEP_PLOT, read_results
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-__all__ = ["PLOT_FILES", "MAX_SERIES", "HEAD", "TAIL", "RunData", "load_run", "column_units", "series_label",
-           "legend_title", "panel_title", "log_panel_notes", "build_figures", "save_figures", "plot_run"]
+__all__ = ["PLOT_FILES", "STEP_PLOT", "MAX_SERIES", "HEAD", "TAIL", "RunData", "load_run", "column_units",
+           "series_label", "legend_title", "panel_title", "log_panel_notes", "build_figures", "save_figures",
+           "plot_run"]
 
 
 #: a panel with more series than this draws their envelope and names only some of them
@@ -65,6 +67,7 @@ class RunData:
     data: np.ndarray               # rows of results.csv, one column per header entry
     units: dict[str, str]          # results.csv column -> unit, for the columns whose unit is known
     title: str = ""
+    rejected: list[tuple[float, float]] = dataclasses.field(default_factory=list)  # (t, dt tried), redone
 
     @property
     def t(self) -> np.ndarray:
@@ -114,7 +117,9 @@ def load_run(run_dir: Path) -> RunData:
     except (OSError, ValueError):
         pass
     title = str((summary.get("config") or {}).get("title") or "")
-    return RunData(run_dir.name, header, data, column_units(header, summary), title)
+    rejected = [(float(r["t"]), float(r["dt"])) for r in summary.get("rejections") or []
+                if isinstance(r, Mapping) and all(isinstance(r.get(k), int | float) for k in ("t", "dt"))]
+    return RunData(run_dir.name, header, data, column_units(header, summary), title, rejected)
 
 
 def _groups(run: RunData, kind: str) -> list[tuple[str, str, list[int]]]:
@@ -279,10 +284,37 @@ def _figure(run: RunData, kind: str) -> Figure:
     return fig
 
 
+def _steps_figure(run: RunData) -> Figure:
+    """The step size over time under error control (results.csv's ``dt`` column, each step at its end), the
+    steps redone shorter marked where they were tried."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(8.0, 1.0 + _PANEL_HEIGHT), dpi=_DPI, layout="constrained")
+    ax = fig.subplots()
+    dt = run.data[1:, run.header.index("dt")]
+    ax.step(run.t[1:], dt, where="pre", lw=1.2, label="step kept (at its end)")
+    if run.rejected:
+        t, h = zip(*run.rejected)
+        ax.plot(t, h, "x", color="tab:red", ms=5, label=f"redone shorter ({len(run.rejected)})")
+    if dt.size and np.all(dt[np.isfinite(dt)] > 0):
+        ax.set_yscale("log")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("step [s]")
+    ax.set_title("macro step under error control", loc="left", fontsize=9)
+    ax.grid(True, alpha=0.3, which="both")
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False, borderaxespad=0.0)
+    fig.suptitle(f"step size — {run.name}" + (f"\n{run.title}" if run.title else ""), fontsize=10)
+    return fig
+
+
 def build_figures(run_dir: Path) -> dict[str, Figure]:
-    """The figures of a run directory, by file name (:data:`PLOT_FILES`), drawn but not saved."""
+    """The figures of a run directory, by file name (:data:`PLOT_FILES`, and :data:`STEP_PLOT` where the step
+    varied), drawn but not saved."""
     run = load_run(run_dir)
-    return {f"{kind}.png": _figure(run, kind) for kind in ("z", "s", "g", "outputs")}
+    figures = {f"{kind}.png": _figure(run, kind) for kind in ("z", "s", "g", "outputs")}
+    if "dt" in run.header:
+        figures[STEP_PLOT] = _steps_figure(run)
+    return figures
 
 
 def save_figures(figures: Mapping[str, Figure], run_dir: Path) -> list[Path]:
@@ -296,7 +328,8 @@ def save_figures(figures: Mapping[str, Figure], run_dir: Path) -> list[Path]:
 
 
 def plot_run(run_dir: Path) -> list[Path]:
-    """Draw ``z.png``, ``s.png``, ``g.png`` and ``outputs.png`` from ``run_dir/results.csv``.
+    """Draw ``z.png``, ``s.png``, ``g.png`` and ``outputs.png`` from ``run_dir/results.csv`` (and ``dt.png``, the
+    step size, where it varied).
 
     s and g get a second panel per unit with log10 |value|, which says the level they settle to.
     Returns the files written.

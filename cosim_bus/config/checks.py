@@ -65,6 +65,17 @@ def cross_check(config: SystemConfig) -> list[str]:
             if getattr(run, key) is not None:
                 problems.append(f"run.{key}: bounds a step that varies; give run.rtol and/or run.atol too (error "
                                 "control), or remove it")
+        if run.estimator == "doubling":
+            problems.append("run.estimator: \"doubling\" redoes every step as two half steps, which only error "
+                            "control does; give run.rtol and/or run.atol, or remove it (a fixed step reports the "
+                            "free defect estimate)")
+        if run.output_interval is not None:
+            ratio = run.output_interval / run.dt
+            if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio) or round(ratio) < 1:
+                problems.append(f"run.output_interval: {run.output_interval:g} s is not a whole number of steps of "
+                                f"run.dt = {run.dt:g} s; give a multiple of dt (e.g. "
+                                f"{max(1, round(ratio)) * run.dt:g}), or run.rtol / run.atol, under which the "
+                                "steps land on every output time")
     else:
         if run.dt_min is not None and run.dt_max is not None and run.dt_min > run.dt_max:
             problems.append(f"run.dt_min: {run.dt_min:g} is larger than run.dt_max = {run.dt_max:g}")

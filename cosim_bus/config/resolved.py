@@ -41,6 +41,8 @@ class Run:
     dt_min: float = 0.0
     dt_max: float = math.inf
     adaptive: bool = False
+    estimator: str = ""  # under error control: "doubling", "defect", or "" (doubling where every subsystem can)
+    output_interval: float = 0.0  # a row every so many s (0: every step)
 
     def step_end(self, k: int) -> float:
         """The time step k ends at: (k + 1) dt, and t_end for the last step (which lands on it)."""
@@ -49,6 +51,15 @@ class Run:
     def step_length(self, k: int) -> float:
         """How long step k is: dt, and what is left to t_end for the last step."""
         return self.t_end - k * self.dt if k + 1 >= self.steps and not self.whole else self.dt
+
+    @property
+    def every(self) -> int:
+        """With a fixed step: the steps between two rows of results.csv (1: every step)."""
+        return max(1, round(self.output_interval / self.dt)) if self.output_interval else 1
+
+    def output_time(self, i: int) -> float:
+        """The i-th output time (``output_interval`` apart; t_end for the last)."""
+        return min(i * self.output_interval, self.t_end)
 
     @property
     def whole(self) -> bool:
@@ -171,8 +182,9 @@ def _link(link: str | InputLink) -> Link:
 
 def _run(config: SystemConfig) -> Run:
     r = config.run
+    every = r.output_interval or 0.0
     if not r.adaptive:
-        return Run(dt=r.dt, t_end=r.t_end, tol=r.tol, steps=r.steps)
+        return Run(dt=r.dt, t_end=r.t_end, tol=r.tol, steps=r.steps, output_interval=every)
     rtol = r.rtol if r.rtol is not None else 0.0  # atol alone: absolute only
     atol = r.atol if r.atol is not None else 1e-6  # rtol alone: 1e-6 absolute where the values pass 0
     # extrapolation lost stability above lambda / 2, iteration about lambda (docs/algorithm.md, "Coupling")
@@ -180,7 +192,8 @@ def _run(config: SystemConfig) -> Run:
         config.coordinator.coupling, r.t_end)
     return Run(dt=r.dt, t_end=r.t_end, tol=r.tol, steps=r.steps, rtol=rtol, atol=atol,
                dt_min=r.dt_min if r.dt_min is not None else r.dt * 1e-6,
-               dt_max=r.dt_max if r.dt_max is not None else bound, adaptive=True)
+               dt_max=r.dt_max if r.dt_max is not None else bound, adaptive=True, estimator=r.estimator or "",
+               output_interval=every)
 
 
 def resolve(config: SystemConfig) -> Settings:

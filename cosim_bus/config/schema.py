@@ -64,9 +64,15 @@ class RunSettings(_Table):
                                     "meet the tolerance there ends the run as failed")
     dt_max: Positive | None = Field(None, description="the largest step (default: t_end; lambda / 2 for coupling = "
                                     "\"extrapolate\" and lambda for \"iterate\", where longer steps were unstable)")
-    estimator: Literal["doubling"] = Field("doubling", description="how a step's error is estimated: doubling "
-                                           "(the step against its two half steps, from the subsystems' "
-                                           "checkpoints)")
+    estimator: Literal["doubling", "defect"] | None = Field(
+        None, description="how a step's error is estimated under error control: doubling (the step against its "
+        "two half steps, from the subsystems' checkpoints; the default where every subsystem keeps them) or "
+        "defect (no extra pass: iterate compares its first and last pass, extrapolate and hold the inputs' "
+        "polynomial with the value the step settles on; the default, predicting the next step only, where a "
+        "subsystem keeps no checkpoints)")
+    output_interval: Positive | None = Field(
+        None, description="write a row of results.csv every output_interval s (and at t_end), the steps landing "
+        "on those times; with a fixed step a multiple of dt. Without it, a row per step")
 
     @property
     def adaptive(self) -> bool:

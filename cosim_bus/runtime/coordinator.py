@@ -31,7 +31,6 @@ from ..errors import (
     SubsystemError,
 )
 from ..numerics.control import causes, drifting, solve_initial
-from ..numerics.stepsize import PIController, doubling_error
 from ..protocol import (
     DescribeReply,
     DescribeRequest,
@@ -39,8 +38,9 @@ from ..protocol import (
     decode,
     encode,
 )
-from ..protocol.messages import MAX_ATTEMPTS, PROTOCOL_VERSION
+from ..protocol.messages import PROTOCOL_VERSION
 from ..transport.base import Transport
+from .adaptive import ErrorControl, StepLog, defect_values, kind_of_estimate
 from .coupling import Coupling, coupling_problems, make_coupling, sources_that_cannot_repeat
 from .diagnostics import DriftRow, convergence_advice, drift_advice, stability_note
 from .exchange import Exchange, FaultPolicy
@@ -101,6 +101,9 @@ class Coordinator:
         self.descriptions: dict[str, DescribeReply] = self.exchange.descriptions
         self.coupling: Coupling | None = None
         self.summary: RunSummary | None = None  # once the run has ended: what summary.json holds
+        self.estimator = "defect"  # how the steps' error is estimated (after the handshake)
+        self.repeat = True  # every subsystem can redo a step from its checkpoint
+        self.steps = StepLog()
 
     def _units(self) -> dict[str, str]:
         """The unit of each results column that has one (``junctions.column_units``): boundary variables from the
@@ -157,6 +160,11 @@ class Coordinator:
     def transport(self, transport: Transport) -> None:
         self.exchange.transport = transport
 
+    def columns(self) -> list[str]:
+        """The header of results.csv (after the handshake): the plan's, and ``dt`` where the step varies."""
+        assert self.plan is not None
+        return self.plan.columns() + (["dt"] if self.config.run.adaptive else [])
+
     # -- handshake -----------------------------------------------------------------------------------
     def handshake(self) -> Plan:
         """Describe every subsystem with its parameters; check versions, ports and orders.
@@ -192,11 +200,19 @@ class Coordinator:
             raise ConfigError(problems)
         self.plan = compile_plan(self.config, self.descriptions)
         problems = coupling_problems(self.config.coordinator, self.plan, self.descriptions)
-        if self.config.run.adaptive:
-            problems += [f"subsystem.{n}: run.rtol / run.atol check each step by redoing it as two half steps from "
-                         f"the subsystems' checkpoints, but {n} cannot save and restore its state (its class "
-                         "implements no save_state / restore_state); give a fixed step (no rtol / atol)"
-                         for n, d in self.descriptions.items() if not d.capabilities.repeat]
+        run = self.config.run
+        cannot = [n for n, d in self.descriptions.items() if not d.capabilities.repeat]
+        self.repeat = not cannot
+        if run.adaptive:
+            self.estimator = run.estimator or ("doubling" if not cannot else "defect")
+            if self.estimator == "doubling":
+                problems += [f"subsystem.{n}: run.estimator = \"doubling\" checks each step by redoing it as two "
+                             f"half steps from the subsystems' checkpoints, but {n} cannot save and restore its "
+                             "state (its class implements no save_state / restore_state); use estimator = "
+                             "\"defect\" (no step redone: the estimate predicts the next step only) or a fixed "
+                             "step" for n in cannot]
+        else:
+            self.estimator = "defect"
         problems += box_problems(self.plan, self.config.coordinator, self.descriptions)
         if problems:
             raise ConfigError(problems)
@@ -206,93 +222,6 @@ class Coordinator:
         if self.plan.consistent.any():
             self.plan = dataclasses.replace(self.plan, z0=self._consistent_z0(self.plan))
         return self.plan
-
-    def _adaptive(self, loop: Stepper, emit: Callable[[list[float]], None], progress: Progress | None) -> int:
-        """Error control: each step of h is taken, then taken again as two half steps from the subsystems'
-        checkpoints; the half steps are kept when the difference (the estimate of their local error) is within
-        the tolerance per unit step, else the step is redone shorter. A PI controller sets the next h.
-        Returns the steps kept (the half steps, each a row of results.csv).
-
-        Raises
-        ------
-        NumericalError
-            When a step of dt_min cannot meet the tolerance: naming the time, the estimate and the value that
-            dominates it.
-        """
-        run, plan = self.config.run, loop.plan
-        names = [f"z.{b}" for b in plan.boundary] + list(plan.outputs)
-        order = 1 if self.config.coordinator.coupling == "hold" else self.config.coordinator.coupling_order + 1
-        control = PIController(order)
-        t, k, attempt = 0.0, 0, 0
-        h = min(run.dt, run.dt_max, run.t_end)
-        on = 1e-6 * run.tol  # s this close to 0 at a step's ends: z is on the sliding surface there
-
-        def on_surface() -> bool:
-            return bool(np.all(np.abs(loop.s) <= on))
-
-        def sliding() -> bool:  # at the end of the pass just taken
-            return not loop.last_saturated and on_surface()
-
-        while run.t_end - t > 1e-12 * run.t_end:
-            h = min(h, run.dt_max)
-            left = run.t_end - t
-            if left <= h * (1 + 1e-9):
-                h = left  # land on t_end
-            elif left < 1.5 * h:
-                h = left / 2  # two steps to t_end rather than a sliver at the end
-            before = loop.snapshot()
-            values_before = np.concatenate([loop.z, loop.y])
-            off = not on_surface()
-            if attempt + 2 * self.config.coordinator.coupling_max_passes >= MAX_ATTEMPTS:
-                raise NumericalError(f"the step from t = {t:.6g} s was redone shorter {self.control.rejected} times "
-                                     f"in all and its error estimate still exceeds the tolerance (now h = {h:.3g} "
-                                     "s); loosen rtol / atol or raise run.dt_min", step=k)
-            loop.begin(k, t, h, attempt=attempt, repeatable=True)  # the whole step
-            whole = loop.step(k)
-            full = np.concatenate([whole.z, loop.y])
-            reaching = off or not sliding()
-            loop.restore(before)
-            # its first half, redone (after the whole step's passes: iterate takes several)
-            loop.begin(k, t, h / 2, attempt=loop.attempt + 1, repeatable=True)
-            halved = loop.step(k)
-            used = loop.attempt  # the last attempt at step k
-            first = loop.accept(k, halved)
-            loop.begin(k + 1, t + h / 2, h / 2, repeatable=True)  # its second half
-            second_step = loop.step(k + 1)
-            half = np.concatenate([second_step.z, loop.y])
-            if reaching or not sliding():
-                # the reaching phase (s not 0 at one of the step's ends, the fast loop cut to eps0): z jumps or
-                # moves by n Newton steps a macro step, however long the step, so its values are not an error of
-                # the step; the outputs' are
-                nz = len(plan.boundary)
-                full[:nz], half[:nz] = values_before[:nz], values_before[:nz]
-            est = doubling_error(full, half, values_before, run.atol, run.rtol, h, order)
-            if est.norm <= 1.0 or h <= run.dt_min * (1 + 1e-9):
-                if est.norm > 1.0:
-                    loop.restore(before)
-                    loop.t = t
-                    worst = names[est.worst] if 0 <= est.worst < len(names) else "?"
-                    who = (f"boundary variable {worst[2:]}" if worst.startswith("z.") else
-                           f"output {worst} of subsystem {worst.split('.')[0]}")
-                    raise NumericalError(
-                        f"the error estimate {est.delta[est.worst]:.3g} of {who} over a step of {h:.3g} s "
-                        f"(run.dt_min) is {est.norm:.3g} times what atol = {run.atol:g}, rtol = {run.rtol:g} allow "
-                        "there: the tolerance cannot be met; loosen rtol / atol or lower run.dt_min", step=k,
-                        subsystem=None if worst.startswith("z.") else worst.split(".")[0])
-                second = loop.accept(k + 1, second_step)
-                emit(first)
-                emit(second)
-                self.control.kept(h, est.delta)
-                k, t, attempt = k + 2, second[0], 0
-                h = control.accepted(h, est.norm)
-                if progress is not None:
-                    progress(int(1000 * t / run.t_end), 1000)
-            else:
-                loop.restore(before)  # the subsystems are two steps on: the next attempt redoes step k
-                self.control.rejected += 1
-                attempt = used + 1
-                h = max(control.rejected(h, est.norm), run.dt_min)
-        return k
 
     def _consistent_z0(self, plan: Plan) -> FloatArray:
         """z0 with s(x_0, z0) = 0 in the boundary variables declared ``initial = "consistent"``, by z-queries at
@@ -337,7 +266,7 @@ class Coordinator:
         t_start = time.perf_counter()
         plan = self.plan or self.handshake()
         out_dir.mkdir(parents=True, exist_ok=True)
-        writer = ResultsWriter(out_dir / "results.csv", plan.columns())
+        writer = ResultsWriter(out_dir / "results.csv", self.columns())
         stats = _Stats(self.config.run.t_end / 2.0)
         cfg = self.config.run
         N = cfg.steps
@@ -353,6 +282,8 @@ class Coordinator:
                                  sources_repeat=not sources_that_cannot_repeat(plan, self.descriptions),
                                  startup=not cfg.adaptive)
         self.coupling = coupling
+        log = self.steps = StepLog(kind_of_estimate(self.estimator, coupling.name))
+        kept = _Kept()
 
         def now() -> int:  # the step in progress
             return loop.k if loop is not None else 0
@@ -361,36 +292,55 @@ class Coordinator:
             t = loop.t if loop is not None else k * cfg.dt
             return f"{k}{_at_pass(loop.attempt if loop is not None else 0)} (t = {t:.6g} s)"
 
-        def emit(row: list[float]) -> None:
+        def emit(row: list[float], written: bool = True) -> None:
             assert loop is not None
-            writer.write(row)
+            if cfg.adaptive:
+                row = [*row, row[0] - kept.t if row[0] else math.nan]  # the dt column
+            if written:
+                writer.write(row)
+                if monitor is not None:
+                    monitor.row(row)
             stats.add(row[0], loop.s, loop.g)
-            if monitor is not None:
-                monitor.row(row)
+            if row[0] > 0:
+                kept.steps += 1
+            kept.t = row[0]
 
-        self.control = _Control()
         try:
             loop = Stepper(self, plan, coupling)
             emit(loop.start(z))
             if cfg.adaptive:
                 N = 0
-                k = self._adaptive(loop, emit, progress)
+                k = ErrorControl(self, loop, emit, log, self.estimator, self.repeat, progress).drive()
             else:
                 if N:
                     loop.begin(0)
+                every = cfg.every
                 for step in range(N):
-                    row = loop.accept(step, loop.step(step))
+                    values_before = np.concatenate([loop.z, loop.y])
+                    off = not loop.on_surface(cfg.tol)  # (the reaching phase: as error control does)
+                    degree = coupling.degree()
+                    result = loop.step(step)
+                    predicted, found, factor = defect_values(loop, result, degree)
+                    if off or loop.last_saturated:
+                        predicted[: len(plan.boundary)] = found[: len(plan.boundary)]
+                    row = loop.accept(step, result)
                     try:
                         if step + 1 < N:
                             loop.begin(step + 1)  # the subsystems work on the next step ...
                     finally:  # ... while this one is written down (and it is, even if the sending failed)
-                        emit(row)
+                        emit(row, (step + 1) % every == 0 or step + 1 == N)
+                        log.kept(_information(predicted, found, values_before, factor))
                         if progress is not None:
                             progress(step + 1, N)
                 k = N
-            message = f"completed {k} steps" + (f" of {self.control.smallest():.3g} to "
-                                                f"{self.control.largest():.3g} s under error control"
-                                                if cfg.adaptive else "")
+            message = f"completed {k} steps" + (f" of {log.smallest():.3g} to {log.largest():.3g} s under error "
+                                                "control" if cfg.adaptive else "")
+            if log.rejected:
+                message += f" ({log.rejected} redone shorter)"
+            if log.over:
+                message += (f"; {log.over} step(s) exceeded the tolerance and were kept (prediction only: "
+                            f"{', '.join(n for n, d in self.descriptions.items() if not d.capabilities.repeat)} "
+                            "cannot redo a step)")
             rode = self.exchange.interruptions
             if rode:
                 message += (f"; rode out {len(rode)} interruption(s) ("
@@ -419,8 +369,11 @@ class Coordinator:
         loop_s = time.perf_counter() - t_loop
         if loop is not None:
             z = loop.z  # the last step kept
-        done = writer.rows - 1 if writer.rows else 0
-        reached = (writer.last_t if cfg.adaptive else cfg.step_end(done - 1)) if done else 0.0
+        if cfg.output_interval or cfg.adaptive:
+            done, reached = kept.steps, kept.t
+        else:  # a row per step: the file is what was kept (a signal may land between a write and its count)
+            done = writer.rows - 1 if writer.rows else 0
+            reached = cfg.step_end(done - 1) if done else 0.0
         last = cfg.step_length(done - 1) if done and not cfg.adaptive else math.nan  # dt but maybe the last
         if stopped is not None:  # at the first step not kept (the signal may land while a row is written)
             failed_step = done
@@ -442,13 +395,15 @@ class Coordinator:
             wall_s=time.perf_counter() - t_start, loop_s=loop_s,
             steps_per_s=done / loop_s if loop_s > 0 else math.nan,
             round_trips=round_trips, round_trips_per_step=round_trips / max(done, 1),
-            steps_accepted=done, steps_rejected=self.control.rejected,
-            dt_smallest=self.control.smallest() if cfg.adaptive else
-            min(cfg.dt, last) if done > 1 else last,
-            dt_largest=self.control.largest() if cfg.adaptive else max(cfg.dt, last) if done > 1 else last,
-            dt_median=self.control.median() if cfg.adaptive else
+            steps_accepted=done, steps_rejected=log.rejected, steps_over_tolerance=log.over,
+            rejections=list(log.rejections),
+            dt_smallest=log.smallest() if cfg.adaptive else min(cfg.dt, last) if done > 1 else last,
+            dt_largest=log.largest() if cfg.adaptive else max(cfg.dt, last) if done > 1 else last,
+            dt_median=log.median() if cfg.adaptive else
             cfg.dt if done > 2 else (cfg.dt + last) / 2 if done == 2 else last,
-            error_estimate_max=self.control.estimate_final(), error_estimate_final=self.control.estimate_final(),
+            estimator=self.estimator, error_estimate_of=log.of,
+            error_estimate_max=log.estimate_max(), error_estimate_final=log.estimate_final(),
+            output_interval=cfg.output_interval or None,
             window_fallbacks=loop.win.fallbacks if loop is not None else 0,
             coupling=coupling.name, coupling_order=coupling.order,
             coupling_passes_per_step=coupling.passes / max(done, 1) if done else math.nan,
@@ -470,32 +425,10 @@ class Coordinator:
         return summary
 
 
-class _Control:
-    """What error control did: the steps kept (their lengths, their local estimates) and those redone."""
-
-    def __init__(self) -> None:
-        self.lengths: list[float] = []  # of the steps kept (each half of a checked step)
-        self.rejected = 0
-        self.accumulated: FloatArray | None = None  # the sum of the kept steps' local estimates, per value
-
-    def kept(self, h: float, delta: FloatArray) -> None:
-        self.lengths += [h / 2, h / 2]
-        self.accumulated = delta.copy() if self.accumulated is None else self.accumulated + delta
-
-    def smallest(self) -> float:
-        return min(self.lengths) if self.lengths else math.nan
-
-    def largest(self) -> float:
-        return max(self.lengths) if self.lengths else math.nan
-
-    def median(self) -> float:
-        return float(np.median(self.lengths)) if self.lengths else math.nan
-
-    def estimate_final(self) -> float:
-        """The estimate of the global error at the end: the largest sum of the kept steps' local estimates (the
-        sums only grow, so it is also the largest over the run: summary.json's error_estimate_max)."""
-        return float(np.max(self.accumulated)) if self.accumulated is not None and self.accumulated.size \
-            else math.nan
+def _information(predicted: FloatArray, found: FloatArray, before: FloatArray, factor: float) -> FloatArray:
+    """A fixed step's defect estimate, per value (what the tolerance would be compared with)."""
+    delta = factor * np.abs(found - predicted)
+    return np.where(np.isnan(delta), 0.0, delta)
 
 
 def _at_pass(attempt: int) -> str:
@@ -508,6 +441,14 @@ def _finite_or_none(v: float) -> float | None:
 
 
 
+
+
+@dataclasses.dataclass
+class _Kept:
+    """The steps kept so far and the time the last one ended at."""
+
+    steps: int = 0
+    t: float = 0.0
 
 
 class _Stats:

@@ -151,6 +151,19 @@ class Coupling:
             return z_k
         return evaluate(z_k, sent.derivatives[:, : self.nz], self.dt * self.frac)
 
+    def predicted(self, sent: Pass) -> FloatArray:
+        """w at t_(k+1) as the subsystems were given it in pass ``sent``: the polynomial's value at the step's
+        end (w_k where held), for the defect estimate."""
+        w_k = self.history[0]
+        if sent.derivatives is None:
+            return w_k
+        return evaluate(w_k, sent.derivatives, self.dt * self.frac)
+
+    def degree(self) -> int:
+        """The degree of the polynomial the next step extrapolates (what the history allows, at most the
+        order)."""
+        return min(self.order, len(self.history) - 1) if self.history else 0
+
     def defect_growth(self, window: int) -> tuple[float, float, int] | None:
         """How the connection defect grew over the last ``window`` steps: (first, last, steps), for a diverging
         run's message; None when it did not grow (z then ran away at a rate the polynomial foresaw: the defect
@@ -169,11 +182,18 @@ class Hold(Coupling):
 
     name = "hold"
     _z: FloatArray
+    _w: FloatArray
+
+    def predicted(self, sent: Pass) -> FloatArray:
+        return self._w
+
+    def degree(self) -> int:
+        return 0
 
     def begin(self, k: int, z: FloatArray, y: FloatArray, frac: float = 1.0, attempt: int = 0,
               repeatable: bool = False) -> Pass:
         self.passes += 1
-        self._z = z
+        self._z, self._w = z, self.signals(z, y)
         return HELD if not (attempt or repeatable) else Pass(attempt=attempt, repeatable=True, sources=True)
 
     def accept(self, k: int, sent: Pass, z_new: FloatArray, y_new: FloatArray) -> None:

@@ -221,7 +221,7 @@ def coordinate(system: SystemFile, bus: BusOptions, run_id: str, out_dir: Path, 
         assert co.plan is not None
         if on_ready is not None:
             on_ready(co)
-        monitor = RunMonitor(session, run_id, co.plan.columns())
+        monitor = RunMonitor(session, run_id, co.columns())
         try:
             summary = co.run(out_dir, progress, monitor)
         finally:

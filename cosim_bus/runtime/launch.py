@@ -29,7 +29,7 @@ from ..config import SystemFile
 from ..errors import ConfigError
 from .coordinator import Coordinator, Progress
 from .exchange import FaultPolicy
-from .results import PLOT_FILES, RunSummary, read_results, write_summary
+from .results import PLOT_FILES, STEP_PLOT, RunSummary, read_results, write_summary
 from .signals import Stopped
 
 __all__ = ["Where", "Hooks", "run_system", "clear_earlier_run"]
@@ -142,7 +142,8 @@ def clear_earlier_run(out: Path) -> list[str]:
         return []
     removed = []
     logs = out / "logs"
-    for path in [out / name for name in PLOT_FILES] + (sorted(logs.glob("*.log")) if logs.is_dir() else []):
+    plots = [out / name for name in (*PLOT_FILES, STEP_PLOT)]
+    for path in plots + (sorted(logs.glob("*.log")) if logs.is_dir() else []):
         if path.is_file():
             path.unlink()
             removed.append(path.relative_to(out).as_posix())

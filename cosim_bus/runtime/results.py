@@ -14,10 +14,12 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-__all__ = ["ResultsWriter", "RunSummary", "write_summary", "read_results", "PLOT_FILES"]
+__all__ = ["ResultsWriter", "RunSummary", "write_summary", "read_results", "PLOT_FILES", "STEP_PLOT"]
 
 #: the plots a run directory holds beside results.csv and summary.json (drawn by cosim_bus.plotting)
 PLOT_FILES = ("z.png", "s.png", "g.png", "outputs.png")
+#: ... and under error control the step size over time, the steps redone marked
+STEP_PLOT = "dt.png"
 
 
 class ResultsWriter:
@@ -116,13 +118,19 @@ class RunSummary(Mapping[str, Any]):
     diagnosis: str = ""  # for a run that diverged or did not converge: which parameter to change
     steps_accepted: int = 0  # macro steps kept (a step redone at another length counts once)
     steps_rejected: int = 0  # macro steps redone at another length (none with a fixed step)
+    steps_over_tolerance: int = 0  # prediction only (a subsystem cannot redo a step): steps kept over tol
+    rejections: list[dict[str, Any]] = field(default_factory=list)  # the first 1,000 redone: t, dt, estimate
     dt_smallest: float = math.nan  # the lengths of the steps kept, s
     dt_largest: float = math.nan
     dt_median: float = math.nan
-    #: under error control: the estimate of the global error of the outputs and boundary variables, the sum
-    #: of the kept steps' local estimates (in the values' units, the largest of them); NaN with a fixed step
+    estimator: str = "defect"  # how the steps' error was estimated: doubling or defect
+    #: what the estimate is of: "outputs" (of the outputs and boundary variables: the sum of the kept steps'
+    #: local estimates, in the values' units, the largest of them) or "inputs" (the defect of a held or
+    #: extrapolated coupling: the largest mean error over a step of what the subsystems were given)
+    error_estimate_of: str = "outputs"
     error_estimate_max: float = math.nan
-    error_estimate_final: float = math.nan
+    error_estimate_final: float = math.nan  # at t_reached (of inputs: the last step's)
+    output_interval: float | None = None  # a row every so many s (None: a row per step)
     failed_step: int | None = None
     subsystem: str | None = None
     units: dict[str, str] = field(default_factory=dict)  # results column -> unit, where the ports declare one

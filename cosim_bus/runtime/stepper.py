@@ -65,6 +65,7 @@ class StepResult:
     z: FloatArray  # z_(k+1)
     remnant: float  # max ||J^-1 R|| of the step's last fast loop
     passes: int  # passes of the step (1 unless the coupling form repeats it)
+    first: FloatArray | None = None  # [z, y] after the step's first pass, where it took more than one
 
 
 @dataclass(slots=True)
@@ -204,6 +205,10 @@ class Stepper:
                 self.win.take(sp, rep.window, z, w, self.state, fixed_y=y)  # y is known by now
         return dTdz
 
+    def on_surface(self, within: float | None = None) -> bool:
+        """|s| is within ``within`` (1e-6 run.tol) at the state: z is on the sliding surface."""
+        return bool(np.all(np.abs(self.s) <= (1e-6 * self.tol if within is None else within)))
+
     # the interface -----------------------------------------------------------------------------------
     def start(self, z: FloatArray) -> list[float]:
         """Row of t = 0: s and g at (x_0, z_0)."""
@@ -215,18 +220,18 @@ class Stepper:
         return [0.0, *z.tolist(), *self.s.tolist(), *self.g.tolist(), *self.y.tolist(), math.nan]
 
     def begin(self, k: int, t: float | None = None, h: float | None = None, attempt: int = 0,
-              repeatable: bool = False) -> None:
+              repeatable: bool = False, end: float | None = None) -> None:
         """Point A of step k: its first pass's step requests from the accepted state, sent at once (the
         subsystems work on it while the driver writes the last row down). The step is dt long, but for a last
         step that lands on a t_end that is not a multiple of dt; under error control the driver gives its
-        start ``t``, its length ``h``, and the ``attempt`` of a step taken again (every subsystem keeping its
-        state before it, ``repeatable``)."""
+        start ``t``, its length ``h`` (and the time ``end`` it lands on), and the ``attempt`` of a step taken again
+        (every subsystem keeping its state before it, ``repeatable``)."""
         assert self.coupling is not None
         self.k = k
         if t is None or h is None:
             self.t, self.h, self.t_next = k * self.dt, self.run.step_length(k), self.run.step_end(k)
-        else:
-            end = t + h
+        else:  # ``end``: the time it lands on exactly (an output time), else t + h
+            end = t + h if end is None else end
             self.t, self.h = t, h
             self.t_next = self.run.t_end if abs(end - self.run.t_end) <= 1e-12 * self.run.t_end else end
         ps = self.coupling.begin(k, self.z, self.y, self.h / self.dt, attempt=attempt, repeatable=repeatable)
@@ -255,13 +260,16 @@ class Stepper:
         assert sent is not None and coupling is not None
         y_k = self.y
         passes = 0
+        first = None
         while True:
             self.attempt = sent.ps.attempt
             z_new, remnant = self.complete(k, self.z, sent)
             passes += 1
             again = coupling.again(k, sent.ps, z_new, self.y, self.last_saturated)
             if again is None:
-                return StepResult(z_new, remnant, passes)
+                return StepResult(z_new, remnant, passes, first if passes > 1 else None)
+            if first is None and sent.ps.span == 1.0:  # (a start-up pass steps over a part of the step)
+                first = np.concatenate([z_new, self.y])
             sent = self.sent = self.send(k, self.z, y_k, again)
 
     def accept(self, k: int, result: StepResult) -> list[float]:
