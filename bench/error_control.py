@@ -30,6 +30,7 @@ ROOT = HERE.parent
 sys.path.insert(0, str(ROOT / "examples" / "paper"))
 sys.path.insert(0, str(HERE))
 import accuracy as acc  # noqa: E402  (examples/paper/accuracy.py: the reference and the case)
+import results_file  # noqa: E402  (bench/results_file.py)
 import time_to_accuracy as tta  # noqa: E402  (the fixed-step search and the runs over Zenoh)
 
 #: (integrator, coupling, order)
@@ -145,15 +146,7 @@ def main(argv: list[str] | None = None) -> int:
     table = markdown(res, tols)
     print(table)
     if args.write:
-        (HERE / "error_control.json").write_text(json.dumps(res, indent=2) + "\n", encoding="utf-8")
-        readme = HERE / "README.md"
-        text = readme.read_text(encoding="utf-8")
-        begin, end = "<!-- error-control:begin -->", "<!-- error-control:end -->"
-        if begin in text:
-            text = text[:text.index(begin) + len(begin)] + "\n" + table + "\n" + text[text.index(end):]
-        else:
-            text += f"\n## Error control against the reference\n\n{begin}\n{table}\n{end}\n"
-        readme.write_text(text, encoding="utf-8")
+        results_file.write("error_control", "error-control", "Error control against the reference", res, table)
     return 0
 
 

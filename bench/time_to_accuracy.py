@@ -30,6 +30,9 @@ from typing import Any
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import results_file
+
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path.insert(0, str(ROOT / "examples" / "paper"))
@@ -170,16 +173,7 @@ def main() -> int:
     table = markdown(res)
     print(table)
     if args.write:
-        (HERE / "time_to_accuracy.json").write_text(json.dumps(res, indent=2) + "\n", encoding="utf-8")
-        readme = HERE / "README.md"
-        text = readme.read_text(encoding="utf-8")
-        begin, end = "<!-- accuracy:begin -->", "<!-- accuracy:end -->"
-        if begin in text:
-            head, rest = text.split(begin, 1)
-            text = head + begin + "\n" + table + "\n" + end + rest.split(end, 1)[1]
-        else:
-            text += f"\n## Time to accuracy: the coupling forms\n\n{begin}\n{table}\n{end}\n"
-        readme.write_text(text, encoding="utf-8")
+        results_file.write("time_to_accuracy", "accuracy", "Time to accuracy: the coupling forms", res, table)
     return 0
 
 
