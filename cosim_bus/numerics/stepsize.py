@@ -19,6 +19,7 @@ variables' (and linked outputs') units. Neither sees a subsystem's own integrati
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -72,6 +73,7 @@ def _scaled(delta: FloatArray, before: FloatArray, after: FloatArray, atol: floa
     return LocalError(float(ratio[worst]) / per, np.where(known, delta, 0.0), worst)
 
 
+@functools.cache
 def milne_factor(p: int) -> float:
     """|C_c / (C_p - C_c)| for a polynomial of degree p over a step: the predictor through the p + 1 past
     values (nodes 0, -1, ..., -p in steps), the corrector through the p past values 0, ..., -(p - 1) and the
@@ -84,6 +86,7 @@ def milne_factor(p: int) -> float:
     return abs(cc / (cp - cc))
 
 
+@functools.cache
 def mean_over_step(p: int) -> float:
     """The mean over a step of the error of a polynomial of degree p extrapolated from the nodes 0, -1, ...,
     -p, over its value at the step's end (1/2 held, 5/12 for p = 1): the error of the inputs over the step

@@ -316,7 +316,6 @@ class Coordinator:
                     loop.begin(0)
                 every = cfg.every
                 for step in range(N):
-                    values_before = np.concatenate([loop.z, loop.y])
                     off = not loop.on_surface(cfg.tol)  # (the reaching phase: as error control does)
                     degree = coupling.degree()
                     result = loop.step(step)
@@ -329,7 +328,7 @@ class Coordinator:
                             loop.begin(step + 1)  # the subsystems work on the next step ...
                     finally:  # ... while this one is written down (and it is, even if the sending failed)
                         emit(row, (step + 1) % every == 0 or step + 1 == N)
-                        log.kept(_information(predicted, found, values_before, factor))
+                        log.kept(_information(predicted, found, factor))
                         if progress is not None:
                             progress(step + 1, N)
                 k = N
@@ -425,7 +424,7 @@ class Coordinator:
         return summary
 
 
-def _information(predicted: FloatArray, found: FloatArray, before: FloatArray, factor: float) -> FloatArray:
+def _information(predicted: FloatArray, found: FloatArray, factor: float) -> FloatArray:
     """A fixed step's defect estimate, per value (what the tolerance would be compared with)."""
     delta = factor * np.abs(found - predicted)
     return np.where(np.isnan(delta), 0.0, delta)
