@@ -102,3 +102,23 @@ def test_an_iterated_run_resumes_after_a_kill_mid_pass_as_if_uninterrupted(tmp_p
     np.testing.assert_allclose(np.array(read_results(out / "results.csv")[1]),
                                np.array(read_results(tmp_path / "mem" / "results.csv")[1]), rtol=0, atol=1e-12,
                                equal_nan=True)
+
+
+def test_a_run_under_error_control_resumes_after_a_kill_as_if_uninterrupted(tmp_path):
+    # step doubling redoes steps from the services' in-memory checkpoints; a service killed in the middle comes
+    # back from its last checkpoint on disk, and the run takes the same steps, redone ones included
+    adaptive = ["--set", "run.t_end=6", "--set", "subsystem.A.parameters.delay=0.005", "--set",
+                "coordinator.zquery=exact", "--set", "coordinator.coupling=extrapolate", "--set",
+                "subsystem.A.parameters.integrator=rk4", "--set", "subsystem.B.parameters.integrator=rk4",
+                "--set", "run.rtol=1e-3", "--set", "run.atol=1e-3"]
+    out = tmp_path / "out"
+    code, rest = kill_a_mid_run(out, adaptive, 40)
+    assert code == 0, rest
+    assert "is back and restored" in rest
+    mem = cosim("run", SYSTEM, "--transport", "memory", "--out", str(tmp_path / "mem"), "--no-plots", *adaptive,
+                "--set", f"subsystem.A.source={ROOT / CKPT_A.split(':')[0]}:CheckpointedSlowA")
+    assert mem.returncode == 0, mem.stderr
+    bus, alone = (json.loads((d / "summary.json").read_text()) for d in (out, tmp_path / "mem"))
+    assert bus["status"] == "completed" and [i["cause"] for i in bus["interruptions"]] == ["subsystem A"]
+    assert bus["steps"] == alone["steps"] and bus["steps_rejected"] == alone["steps_rejected"]
+    assert (out / "results.csv").read_text() == (tmp_path / "mem" / "results.csv").read_text()

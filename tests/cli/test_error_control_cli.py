@@ -30,3 +30,15 @@ def test_zenoh_and_memory_take_the_same_steps_to_the_byte(tmp_path):
     closing = [line for line in lines if line.startswith("  error control: ")]
     assert len(closing) == 1 and "redone shorter; estimated error of the outputs and boundary variables" in closing[0]
     assert closing == [line for line in zenoh.stdout.splitlines() if line.startswith("  error control: ")]
+
+
+def test_the_defect_and_the_output_times_over_zenoh_are_those_in_memory_to_the_byte(tmp_path):
+    extra = ["--set", "run.estimator=defect", "--set", "run.output_interval=0.25"]
+    runs = [subprocess.run([sys.executable, "-m", "cosim_bus.cli", "run", str(COUPLING), "--no-plots", "--transport",
+                            transport, *SETTINGS, *extra, "--out", str(tmp_path / transport)], capture_output=True,
+                           text=True, timeout=180, stdin=subprocess.DEVNULL) for transport in ("memory", "zenoh")]
+    assert all(r.returncode == 0 for r in runs), runs[0].stderr + runs[1].stderr
+    memory, zenoh = ((tmp_path / t / "results.csv").read_text() for t in ("memory", "zenoh"))
+    assert memory == zenoh
+    assert [line.split(",")[0] for line in memory.splitlines()[1:]] == [repr(i * 0.25) for i in range(13)]
+    assert "the defect estimate" in runs[1].stdout and "a row every 0.25 s" in runs[1].stdout
