@@ -9,6 +9,7 @@
     ├── SubsystemError              a subsystem replied with an error or a value we cannot use
     │   └── SubsystemUnavailable    a subsystem did not reply (gone, hung, never started)
     ├── TransportError              the bus itself failed (no router, cannot open a session)
+    ├── ResultsError                the results folder cannot be written (disk full, read-only, gone)
     └── NumericalError              the coordination cannot go on
         ├── SingularJacobianError   J = ds/dz is singular or not finite
         └── DivergenceError         |s| passed its bound, or s or z became non-finite
@@ -31,6 +32,7 @@ __all__ = [
     "SubsystemError",
     "SubsystemUnavailable",
     "TransportError",
+    "ResultsError",
     "NumericalError",
     "SingularJacobianError",
     "DivergenceError",
@@ -99,6 +101,12 @@ class SubsystemUnavailable(SubsystemError):
 
 class TransportError(CosimError):
     """The bus failed: no router reachable, the session could not be opened or was lost."""
+
+
+class ResultsError(CosimError):
+    """results.csv or summary.json could not be written (the disk is full, the folder read-only or gone).
+
+    The rows written before are whole and kept: a row is written whole or not at all."""
 
 
 class NumericalError(CosimError):
