@@ -266,18 +266,23 @@ def cmd_coordinate(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace, where: Any, header: Any) -> int:
     """``cosim run`` and ``cosim coordinate``: the run's lifecycle (:func:`~cosim_bus.runtime.launch.run_system`)
     with what it tells printed, a stop signal turned into the exit code 128 + its number."""
-    from .runtime.launch import Hooks, run_system
+    from .runtime.launch import Hooks, claim_folder, run_system
     from .runtime.signals import StopSignals
 
     system = load_system(args.system, args.set)
-    out = Path(args.out) if args.out else Path("runs") / Path(args.system).stem
+    chosen = Path(args.out) if args.out else Path("runs") / Path(args.system).stem
     say = (lambda line: None) if args.quiet else print
+    # one writer per folder: a given --out another run holds is refused; the default folder moves aside
+    claim = claim_folder(chosen, "--out", elsewhere=not args.out)
+    out = claim.path
+    if out != chosen:
+        print(f"{chosen}/ is being written by another run: this run writes to {out}/")
     hooks = Hooks(report=say, started=lambda run_id: say(header(run_id)),
                   ready=lambda co: None if args.quiet else _print_plan(co),
                   progress=_ProgressLine(sys.stderr.isatty() and not args.quiet))
     tracebacks = _SupplierTracebacks(args.verbose)
-    with StopSignals() as signals, tracebacks:
-        _, summary = run_system(system, out, where, hooks, source=args.system)
+    with claim, StopSignals() as signals, tracebacks:
+        _, summary = run_system(system, out, where, hooks, source=args.system, claim=claim)
         summary = signals.note(summary, out)
     if signals.received:
         return _stopped(summary, out, signals.exit_code)

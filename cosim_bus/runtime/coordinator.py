@@ -27,6 +27,7 @@ from ..errors import (
     NonFiniteOutputError,
     NumericalError,
     ProtocolError,
+    ResultsError,
     SingularJacobianError,
     SubsystemError,
 )
@@ -415,7 +416,10 @@ class Coordinator:
             units=self._units(),
             config=dict(self.config.dump),
         )
-        write_summary(out_dir / "summary.json", summary)
+        try:
+            write_summary(out_dir / "summary.json", summary)
+        except ResultsError as exc:  # the rows are kept; the summary is what the caller is given
+            summary = dataclasses.replace(summary, status="failed", message=f"{message}; {exc}", converged=False)
         self.summary = summary
         if monitor is not None:
             monitor.status({"run_id": self.run_id, "status": status, "step": done, "steps_planned": N,

@@ -19,6 +19,7 @@ naming the system file; every run-time failure is in the summary.
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -29,10 +30,10 @@ from ..config import SystemFile
 from ..errors import ConfigError
 from .coordinator import Coordinator, Progress
 from .exchange import FaultPolicy
-from .results import PLOT_FILES, STEP_PLOT, RunSummary, read_results, write_summary
+from .results import PLOT_FILES, STEP_PLOT, Claim, RunSummary, claim_folder, read_results, write_summary
 from .signals import Stopped
 
-__all__ = ["Where", "Hooks", "run_system", "clear_earlier_run"]
+__all__ = ["Where", "Hooks", "run_system", "clear_earlier_run", "claim_folder"]
 
 
 def _quiet(line: str) -> None:
@@ -82,15 +83,32 @@ class Hooks:
 
 
 def run_system(system: SystemFile, out: Path, where: Where = Where(), hooks: Hooks = Hooks(),
-               source: str | None = None) -> tuple[Coordinator | None, RunSummary]:
+               source: str | None = None, claim: Claim | None = None, argument: str = "out"
+               ) -> tuple[Coordinator | None, RunSummary]:
     """Run ``system`` into the folder ``out``; the coordinator (None if it never started) and the summary.
+
+    The folder has one writer at a time: ``claim`` (:func:`~.results.claim_folder`, held by the caller), or
+    it is claimed here, before anything starts, and released at the end. Its summary.json says "running"
+    from the handshake on (a run refused before leaves the folder as it was).
 
     Raises
     ------
     ConfigError
-        The system does not fit its subsystems, or a junction is singular at the initial point; nothing
-        ran. It names ``source`` (the system file) when it does not name a file of its own.
+        The folder is another run's or cannot be written (naming ``argument``), the system does not fit its
+        subsystems, or a junction is singular at the initial point; nothing ran. It names ``source`` (the
+        system file) when it does not name a file of its own.
     """
+    own = claim is None
+    held = claim_folder(out, argument) if claim is None else claim
+    try:
+        return _run_claimed(system, held.path, where, hooks, source)
+    finally:
+        if own:
+            held.release()
+
+
+def _run_claimed(system: SystemFile, out: Path, where: Where, hooks: Hooks, source: str | None
+                 ) -> tuple[Coordinator | None, RunSummary]:
     t0 = time.perf_counter()
     ready: list[Any] = []  # the coordinator, once it has handshaken, and the results.csv it found
 
@@ -101,6 +119,10 @@ def run_system(system: SystemFile, out: Path, where: Where = Where(), hooks: Hoo
 
             check_initial_jacobian(co)
         hooks.ready(co)
+        # from here on the folder is this run's: an earlier run's summary would say it is another's
+        write_summary(out / "summary.json", _summary(
+            system, where, "running", f"running since {time.strftime('%Y-%m-%d %H:%M:%S')} (pid {os.getpid()})",
+            co.run_id))
 
     try:
         if where.transport == "memory":
@@ -191,14 +213,20 @@ def _stopped_outside_the_loop(exc: Any, ready: list[Any], system: SystemFile, ou
     else:
         when = "after the handshake" if co is not None else "before the handshake was done"
         message = f"{exc} before step 0 ({when}); nothing was computed"
-    summary = RunSummary(
-        status="failed", message=message, run_id=co.run_id if co is not None else where.run_id,
-        transport=where.transport_name, steps=steps, steps_planned=cfg.run.steps, dt=cfg.run.dt,
-        t_end=cfg.run.t_end, t_reached=cfg.run.step_end(steps - 1) if steps else 0.0, max_abs_g=math.nan,
-        max_abs_s=math.nan,
-        late_max_abs_g=math.nan, late_max_abs_s=math.nan, converged=False, tol=cfg.run.tol, final_z={}, index={},
-        wall_s=time.perf_counter() - t0, loop_s=0.0, steps_per_s=math.nan, round_trips=0,
-        round_trips_per_step=0.0, failed_step=steps, config=dict(cfg.dump))
+    summary = _summary(system, where, "failed", message, co.run_id if co is not None else where.run_id, steps, t0)
     out.mkdir(parents=True, exist_ok=True)
     write_summary(out / "summary.json", summary)
     return summary
+
+
+def _summary(system: SystemFile, where: Where, status: str, message: str, run_id: str = "", steps: int = 0,
+             t0: float = 0.0) -> RunSummary:
+    """A summary from the settings alone: of a run about to start ("running"), or stopped outside its loop."""
+    cfg = system.settings
+    return RunSummary(
+        status=status, message=message, run_id=run_id or where.run_id, transport=where.transport_name, steps=steps,
+        steps_planned=cfg.run.steps, dt=cfg.run.dt, t_end=cfg.run.t_end,
+        t_reached=cfg.run.step_end(steps - 1) if steps else 0.0, max_abs_g=math.nan, max_abs_s=math.nan,
+        late_max_abs_g=math.nan, late_max_abs_s=math.nan, converged=False, tol=cfg.run.tol, final_z={}, index={},
+        wall_s=time.perf_counter() - t0 if t0 else 0.0, loop_s=0.0, steps_per_s=math.nan, round_trips=0,
+        round_trips_per_step=0.0, failed_step=steps if status != "running" else None, config=dict(cfg.dump))

@@ -14,7 +14,10 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-__all__ = ["ResultsWriter", "RunSummary", "write_summary", "read_results", "PLOT_FILES", "STEP_PLOT"]
+from ..errors import ConfigError, ResultsError
+
+__all__ = ["ResultsWriter", "RunSummary", "write_summary", "read_results", "PLOT_FILES", "STEP_PLOT", "Claim",
+           "claim_folder", "LOCK_FILE"]
 
 #: the plots a run directory holds beside results.csv and summary.json (drawn by cosim_bus.plotting)
 PLOT_FILES = ("z.png", "s.png", "g.png", "outputs.png")
@@ -23,37 +26,70 @@ STEP_PLOT = "dt.png"
 
 
 class ResultsWriter:
-    """Appends rows of floats to a CSV file with a fixed header, flushing each row."""
+    """Appends rows of floats to a CSV file with a fixed header, each row on disk before the next (one write
+    each, whole or not at all: a write the disk cannot take is taken back to the last whole row).
+
+    Raises
+    ------
+    ResultsError
+        When the file cannot be created or a row cannot be written (the disk full, the folder gone); the
+        rows before it are kept.
+    """
 
     def __init__(self, path: Path, columns: Sequence[str]) -> None:
         self.path = path
         self.columns = list(columns)
-        self._f = open(path, "w", encoding="utf-8", newline="\n")
-        self._f.write(",".join(self.columns) + "\n")
-        self._f.flush()
         self.rows = 0
         self.last_t = 0.0  # the time of the last row written
+        self.size = 0  # bytes of whole rows (and the header) in the file
+        try:
+            self._fd: int | None = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        except OSError as exc:
+            raise ResultsError(f"cannot create {path}: {exc.strerror or exc}") from None
+        self._put((",".join(self.columns) + "\n").encode(), "its header")
+
+    def _put(self, data: bytes, what: str) -> None:
+        assert self._fd is not None
+        done = 0
+        try:
+            while done < len(data):
+                done += os.write(self._fd, data[done:])
+        except OSError as exc:
+            try:
+                os.ftruncate(self._fd, self.size)  # no torn row: back to the last whole one
+            except OSError:
+                pass
+            kept = f"the {self.rows} rows before it are kept" if self.rows else "no row was kept"
+            raise ResultsError(f"cannot write {what} to {self.path}: {exc.strerror or exc}; {kept}") from None
+        self.size += len(data)
 
     def write(self, row: Sequence[float]) -> None:
         """Write one row (floats in header order), at full precision (repr round-trips exactly)."""
         if len(row) != len(self.columns):
             raise ValueError(f"row has {len(row)} values for {len(self.columns)} columns")
-        self._f.write(",".join(map(repr, row)) + "\n")
-        self._f.flush()
+        self._put((",".join(map(repr, row)) + "\n").encode(), f"row {self.rows} (t = {float(row[0]):.6g} s)")
         self.rows += 1
         self.last_t = float(row[0])
 
     def close(self) -> None:
-        """Flush, sync and close; ``rows`` is then the rows the file holds. A signal that stops a run (raised
-        as KeyboardInterrupt between two statements) may land after a row was handed to the file and before
-        it was counted: the file is what was kept, so it is counted again (a buffered write of one line is
-        whole or not at all)."""
-        if not self._f.closed:
-            self._f.flush()
-            os.fsync(self._f.fileno())
-            self._f.close()
+        """Sync and close; ``rows`` is then the rows the file holds. A signal that stops a run (raised as
+        KeyboardInterrupt between two statements) may land after a row was written and before it was
+        counted: the file is what was kept, so it is counted again (each row is one write: whole or not at
+        all)."""
+        if self._fd is None:
+            return
+        fd, self._fd = self._fd, None
+        try:
+            os.fsync(fd)
+        except OSError:
+            pass  # what could be written is in the file; a sync that fails changes nothing of it
+        finally:
+            os.close(fd)
+        try:
             with open(self.path, "rb") as f:
-                self.rows = sum(chunk.count(b"\n") for chunk in iter(lambda: f.read(1 << 20), b"")) - 1
+                self.rows = max(sum(chunk.count(b"\n") for chunk in iter(lambda: f.read(1 << 20), b"")) - 1, 0)
+        except OSError:
+            pass
 
 
 def read_results(path: Path) -> tuple[list[str], list[list[float]]]:
@@ -156,7 +192,104 @@ _KEYS: dict[str, None] = dict.fromkeys(f.name for f in fields(RunSummary))
 
 
 def write_summary(path: Path, summary: RunSummary) -> None:
-    """Write ``summary.json`` atomically (a reader never sees half a file)."""
+    """Write ``summary.json`` atomically (a reader never sees half a file; a write that fails leaves the file
+    as it was and no temporary file behind).
+
+    Raises
+    ------
+    ResultsError
+        When the folder cannot take it (the disk full, read-only, gone).
+    """
     tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(_clean(asdict(summary)), indent=2) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(json.dumps(_clean(asdict(summary)), indent=2) + "\n", encoding="utf-8")
+        os.replace(tmp, path)
+    except OSError as exc:
+        try:
+            tmp.unlink()
+        except OSError:
+            pass
+        raise ResultsError(f"cannot write {path}: {exc.strerror or exc}") from None
+
+
+#: in a results folder, the file a run holds locked while it writes there
+LOCK_FILE = ".cosim-lock"
+
+
+class Claim:
+    """One writer per results folder: an exclusive lock on ``FOLDER/.cosim-lock`` (flock), held while a run
+    writes there and released when it ends, its process included (a killed run leaves no stale lock). The
+    lock file says who holds it (pid, host, command, when)."""
+
+    def __init__(self, path: Path, fd: int) -> None:
+        self.path = path
+        self._fd: int | None = fd
+
+    def release(self) -> None:
+        if self._fd is not None:
+            fd, self._fd = self._fd, None
+            os.close(fd)  # closing the descriptor releases the lock
+
+    def __enter__(self) -> Claim:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
+
+def claim_folder(out: Path, argument: str = "--out", elsewhere: bool = False) -> Claim:
+    """Take the results folder ``out`` for one run (made if missing). Held by another run, it is refused, or
+    with ``elsewhere`` the next free sibling is taken (``out-2``, ``out-3``, ...; :attr:`Claim.path` says
+    which).
+
+    Raises
+    ------
+    ConfigError
+        Naming ``argument`` (the option or argument that gave the folder): it is a file, cannot be made or
+        written, or another run writes there (its pid and command).
+    """
+    import fcntl
+    import socket
+    import sys
+    import time
+
+    for i in range(1, 1000 if elsewhere else 2):
+        folder = out if i == 1 else out.with_name(f"{out.name}-{i}")
+        if folder.exists() and not folder.is_dir():
+            if elsewhere:
+                continue
+            raise ConfigError(f"{argument} {out}: is a file, not a folder; give a folder for the results")
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            fd = os.open(folder / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as exc:
+            raise ConfigError(f"{argument} {folder}: cannot be written ({exc.strerror or exc}); give a folder "
+                              "you can write") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            holder = _holder(fd)
+            os.close(fd)
+            if elsewhere:
+                continue
+            raise ConfigError(f"{argument} {folder}: another run is writing there ({holder}); give another "
+                              f"{argument}, or wait for it to end") from None
+        note = {"pid": os.getpid(), "host": socket.gethostname(), "command": " ".join(sys.argv)[:500],
+                "since": time.strftime("%Y-%m-%d %H:%M:%S")}
+        try:
+            os.ftruncate(fd, 0)
+            os.write(fd, (json.dumps(note) + "\n").encode())
+        except OSError:
+            pass  # the lock is what counts; the note only names its holder
+        return Claim(folder, fd)
+    raise ConfigError(f"{argument} {out}: it and its next 998 siblings are being written by other runs")
+
+
+def _holder(fd: int) -> str:
+    """Who holds a results folder, from its lock file's note."""
+    try:
+        note = json.loads(os.pread(fd, 4096, 0).decode() or "{}")
+        return (f"pid {note.get('pid')} on {note.get('host')} since {note.get('since')}: "
+                f"{note.get('command', '')[:200]}")
+    except (OSError, ValueError, AttributeError):
+        return "its lock file names no holder"

@@ -125,7 +125,7 @@ def test_a_no_plots_run_removes_an_earlier_runs_plots_and_logs(tmp_path):
     assert f"  removed from {out}/ what an earlier run left there: z.png, s.png, g.png, outputs.png, " \
            "logs/ (3 files)" in proc.stdout
     assert sorted(p.relative_to(out).as_posix() for p in out.rglob("*")) == [
-        "logs", "logs/notes.txt", "notes.txt", "results.csv", "summary.json"]
+        ".cosim-lock", "logs", "logs/notes.txt", "notes.txt", "results.csv", "summary.json"]  # the lock: one writer
     assert json.loads((out / "summary.json").read_text())["steps"] == 5
 
 

@@ -103,27 +103,25 @@ def test_summaries_name_the_signal(tmp_path):
     assert late.steps == 3 and late.message.startswith("stopped by SIGTERM at step 3 (t = 0.3 s)")
 
 
-def test_a_row_handed_to_the_file_as_a_signal_lands_is_counted(tmp_path):
+def test_a_row_handed_to_the_file_as_a_signal_lands_is_counted(tmp_path, monkeypatch):
     # the stop signal is raised between two statements: here after the row reached the file, before the
     # writer counted it; the summary's step count comes from the rows the file holds
+    from cosim_bus.runtime import results
     from cosim_bus.runtime.results import read_results
 
     writer = ResultsWriter(tmp_path / "results.csv", ["t", "z"])
     writer.write([0.0, 0.0])
-    real = writer._f
+    real = os.write
 
-    class SignalAfterFlush:
-        def write(self, text: str) -> int:
-            return real.write(text)
+    def signal_after_write(fd: int, data: bytes) -> int:
+        real(fd, data)
+        raise Stopped(signal.SIGTERM)
 
-        def flush(self) -> None:
-            real.flush()
-            raise Stopped(signal.SIGTERM)
-
-    writer._f = SignalAfterFlush()  # type: ignore[assignment]
+    monkeypatch.setattr(results.os, "write", signal_after_write)
     with pytest.raises(Stopped):
         writer.write([0.1, 1.0])
-    writer._f = real
+    monkeypatch.setattr(results.os, "write", real)
+    assert writer.rows == 1
     writer.close()
     assert writer.rows == 2 == len(read_results(tmp_path / "results.csv")[1])
 
