@@ -162,9 +162,16 @@ class Exchange:
                         f"router, a link down); it did not recover within --reconnect {policy.reconnect:g} s")
                 continue
             if hung:
+                # a subsystem that does not answer within its timeout is treated as one that is gone: brought
+                # back from its checkpoint where it keeps them (ours: its process ended and started anew)
+                if all(self._resume(n, phase, step, hung=True) for n in hung):
+                    attempt = 0
+                    continue
+                waited = (f"; no replacement answered within --resume-wait {policy.resume:g} s"
+                          if self._resumable(hung[0], phase, step) and self.restart is None else "")
                 raise SubsystemUnavailable(
                     f"subsystem {hung[0]} did not answer the {phase} request within {self._timeout():g} s: it "
-                    "is hung or overloaded (if its steps are legitimately slow, raise --timeout)",
+                    f"is hung or overloaded (if its steps are legitimately slow, raise --timeout){waited}",
                     subsystem=hung[0], step=step, code="timeout")
             if not self._connected():
                 now = time.monotonic()
@@ -217,24 +224,31 @@ class Exchange:
             return None
         return msg
 
-    def _resume(self, name: str, phase: str, step: int | None) -> bool:
-        """Bring back a lost subsystem that keeps checkpoints: wait for it (restart it if we started it),
-        describe it again and restore the state the pending request expects (``step``: a step request for
-        step k and a z-query at state k both expect state k). False if it cannot be."""
+    def _resumable(self, name: str, phase: str, step: int | None) -> bool:
+        """``name`` keeps checkpoints, the policy resumes, and the request expects a state (a step or top)."""
         desc = self.descriptions.get(name)
-        if desc is None or not desc.capabilities.checkpoints or self.faults.resume <= 0:
+        return bool(desc is not None and desc.capabilities.checkpoints and self.faults.resume > 0 and
+                    step is not None and phase in ("step", "top"))
+
+    def _resume(self, name: str, phase: str, step: int | None, hung: bool = False) -> bool:
+        """Bring back a lost (or, ``hung``, silent) subsystem that keeps checkpoints: wait for it (restart it
+        if we started it: a hung process is ended first), describe it again and restore the state the pending
+        request expects (``step``: a step request for step k and a z-query at state k both expect state k).
+        False if it cannot be."""
+        if not self._resumable(name, phase, step):
             return False
-        state = step if phase in ("step", "top") else None
-        if state is None:
-            return False
+        assert step is not None
+        state, desc = step, self.descriptions[name]
         if (name, state) in self._resumed:  # restored here once and lost again: it fails at this step
             self.report(f"  subsystem {name} was lost again at step {step} after it was brought back there; "
                         "not resuming it a second time")
             return False
         self._resumed.add((name, state))
         t0 = time.monotonic()
-        self.report(f"  subsystem {name} was lost at step {step}; it keeps checkpoints, so waiting up to "
-                    f"{self.faults.resume:g} s for it to come back")
+        how = (f"did not answer within {self._timeout():g} s (hung)" if hung else "was lost")
+        then = ("ending its process and starting it again" if self.restart is not None else
+                f"waiting up to {self.faults.resume:g} s for a replacement to come back")
+        self.report(f"  subsystem {name} {how} at step {step}; it keeps checkpoints, so {then}")
         if self.restart is not None:
             self.restart(name)
         while time.monotonic() - t0 < self.faults.resume:
