@@ -33,6 +33,8 @@ from ..transport.zenoh_bus import (
     ServiceHost,
     ZenohTransport,
     alive_subsystems,
+    coordinator_present,
+    declare_coordinator,
     linked,
     open_session,
     send_stop,
@@ -194,8 +196,15 @@ def coordinate(system: SystemFile, bus: BusOptions, run_id: str, out_dir: Path, 
     names = [s.name for s in system.settings.subsystems]
     own = session is None
     session = session if session is not None else open_session(bus, report)
+    claim = None
     try:
         if own:
+            # a run has one coordinator: a second one on the same run would describe its services anew mid-run
+            if coordinator_present(session, run_id):
+                raise ConfigError(f"--run {run_id}: another coordinator is running run {run_id!r} on this bus (its "
+                                  "liveliness token is there); a run has one coordinator: give another --run, or "
+                                  "wait for that run to end")
+            claim = declare_coordinator(session, run_id)
             report(f"  joined the bus ({bus.describe()}); looking for {', '.join(names)} on run {run_id!r}")
         during: set[tuple[str, str]] = set()  # what was alive on the bus while waiting, on any run
         found = wait_for_subsystems(session, run_id, names, wait, report, abort=abort, endpoints=bus.connect,
@@ -231,6 +240,11 @@ def coordinate(system: SystemFile, bus: BusOptions, run_id: str, out_dir: Path, 
             transport.close()
         return co, summary
     finally:
+        if claim is not None:
+            try:
+                claim.undeclare()
+            except Exception:  # a session already closed by a lost router: the token went with it
+                pass
         if own:
             session.close()
 

@@ -167,11 +167,11 @@ class Exchange:
                 if all(self._resume(n, phase, step, hung=True) for n in hung):
                     attempt = 0
                     continue
-                waited = (f"; no replacement answered within --resume-wait {policy.resume:g} s"
-                          if self._resumable(hung[0], phase, step) and self.restart is None else "")
+                none_came = (f"; no replacement answered within --resume-wait {policy.resume:g} s"
+                             if self._resumable(hung[0], phase, step) and self.restart is None else "")
                 raise SubsystemUnavailable(
                     f"subsystem {hung[0]} did not answer the {phase} request within {self._timeout():g} s: it "
-                    f"is hung or overloaded (if its steps are legitimately slow, raise --timeout){waited}",
+                    f"is hung or overloaded (if its steps are legitimately slow, raise --timeout){none_came}",
                     subsystem=hung[0], step=step, code="timeout")
             if not self._connected():
                 now = time.monotonic()

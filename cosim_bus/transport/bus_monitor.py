@@ -16,7 +16,7 @@ from ..errors import ProtocolError
 from ..protocol import RunRows, RunStatus, decode, encode, keys
 from ..protocol.messages import MAX_POINTS
 
-__all__ = ["RunMonitor", "watch_run"]
+__all__ = ["RunMonitor", "watch_run", "coordinator_present", "declare_coordinator"]
 
 
 class _Declared(Protocol):
@@ -114,3 +114,20 @@ def watch_run(session: zenoh.Session, run_id: str, on_status: Callable[[dict[str
 
     return [session.declare_subscriber(keys.bcc_key(run_id, "status"), status_cb),
             session.declare_subscriber(keys.bcc_key(run_id, "row"), rows_cb)]
+
+
+def coordinator_present(session: zenoh.Session, run_id: str, timeout: float = 1.0) -> bool:
+    """Whether a coordinator of run ``run_id`` is on the bus now (its liveliness token, as :class:`RunMonitor`
+    and :func:`declare_coordinator` declare it). What the session may not see counts as absent."""
+    try:
+        replies = session.liveliness().get(keys.bcc_key(run_id, "alive"), timeout=timeout)
+    except zenoh.ZError:
+        return False
+    return any(reply.ok is not None for reply in replies)
+
+
+def declare_coordinator(session: zenoh.Session, run_id: str) -> _Declared:
+    """The coordinator's liveliness token for run ``run_id``, from before its handshake (undeclare it at the
+    end): another coordinator that looks for it refuses to take the run."""
+    token: _Declared = session.liveliness().declare_token(keys.bcc_key(run_id, "alive"))
+    return token

@@ -17,9 +17,10 @@ from __future__ import annotations
 
 from .bus_client import AliveEverywhere, ZenohTransport, alive_subsystems, send_stop, wait_for_subsystems
 from .bus_host import BatchHost, ServiceHost
-from .bus_monitor import RunMonitor, watch_run
+from .bus_monitor import RunMonitor, coordinator_present, declare_coordinator, watch_run
 from .bus_session import BusOptions, linked, open_session, zenoh_config
 
-__all__ = ["BusOptions", "open_session", "zenoh_config", "ServiceHost", "BatchHost", "ZenohTransport",
+__all__ = ["coordinator_present", "declare_coordinator", "BusOptions", "open_session", "zenoh_config", "ServiceHost",
+           "BatchHost", "ZenohTransport",
            "RunMonitor", "wait_for_subsystems", "AliveEverywhere", "alive_subsystems", "linked", "send_stop",
            "watch_run"]

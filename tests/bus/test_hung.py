@@ -102,3 +102,23 @@ def test_on_a_bus_of_others_a_hung_supplier_fails_the_run_within_timeout_and_res
         assert "waiting up to 3 s for a replacement" in procs.log("coordinator")
     header, rows = read_results(out / "results.csv")
     assert len(rows) == summary["steps"] + 1 and all(len(r) == len(header) for r in rows)
+
+
+def test_a_second_coordinator_on_a_run_in_progress_is_refused_and_the_first_goes_on(procs: Processes, router,
+                                                                                     tmp_path, uninterrupted):
+    run = "two"
+    procs.start(["serve", CKPT_A, "--name", "A", "--run", run, "--mode", "client", "--connect", router], "A")
+    procs.start(["serve", B, "--name", "B", "--run", run, "--mode", "client", "--connect", router], "B")
+    out = tmp_path / "out"
+    first = procs.start(["coordinate", SYSTEM, "--run", run, "--mode", "client", "--connect", router, "--out",
+                         str(out), "--no-plots", "--stop-services", *SETTINGS], "coordinator")
+    wait_rows(out / "results.csv", 20, first)
+    second = cosim("coordinate", SYSTEM, "--run", run, "--mode", "client", "--connect", router, "--out",
+                   str(tmp_path / "second"), "--no-plots", "--set", "subsystem.A.parameters.fct=atan")
+    assert second.returncode == 2, second.stdout + second.stderr
+    assert f"--run {run}: another coordinator is running run {run!r} on this bus" in second.stderr
+    assert first.wait(60) == 0, procs.log("coordinator")
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "completed" and summary["config"]["subsystem"][0]["parameters"]["fct"] == "tan"
+    np.testing.assert_allclose(np.array(read_results(out / "results.csv")[1]), uninterrupted, rtol=0, atol=1e-12,
+                               equal_nan=True)
