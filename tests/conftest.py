@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import os
 import sys
 from pathlib import Path
 from types import ModuleType
@@ -17,6 +18,12 @@ SERVICES = ROOT / "services"
 @pytest.fixture
 def root() -> Path:
     return ROOT
+
+
+@pytest.fixture(scope="session", autouse=True)
+def private_cache(tmp_path_factory: pytest.TempPathFactory) -> None:
+    """Expanded SSP archives go to a cache of the test session's own (0700), not to the user's."""
+    os.environ.setdefault("COSIM_CACHE_DIR", str(tmp_path_factory.mktemp("cache")))
 
 
 def paper_system(case: str, *overrides: str):
