@@ -14,6 +14,8 @@ This module stays light at import: numpy, the configuration, the coordinator and
 from __future__ import annotations
 
 import copy
+import math
+import numbers
 import os
 import tempfile
 from collections.abc import Iterator, Mapping, Sequence
@@ -108,9 +110,11 @@ def simulate(system: str | os.PathLike[str] | Mapping[str, Any], *, transport: T
         The directory for ``results.csv``, ``summary.json`` (and ``logs/`` for zenoh), kept afterwards.
         ``None``: a temporary directory, removed once the results are read.
     overrides
-        ``"TABLE.KEY=VALUE"`` strings, as ``cosim run --set`` takes: ``("coordinator.lambda=0.2",)``.
+        ``"TABLE.KEY=VALUE"`` strings, as ``cosim run --set`` takes: ``("coordinator.lambda=0.2",)`` (a list
+        or a tuple of them, or one string).
     wait, timeout
-        Zenoh only: seconds to wait for the subsystems to come up, and for each reply.
+        Zenoh only: seconds to wait for the subsystems to come up (a finite number >= 0), and for each reply
+        (a finite number > 0); checked whatever the transport.
 
     Returns
     -------
@@ -121,16 +125,65 @@ def simulate(system: str | os.PathLike[str] | Mapping[str, Any], *, transport: T
     Raises
     ------
     ConfigError
-        The system, an override or an argument is wrong (what ``cosim run`` exits 2 for); nothing ran.
+        The system, an override or an argument is wrong (what ``cosim run`` exits 2 for), every problem
+        listed, each naming the argument or the key; nothing ran.
     """
-    if transport not in _TRANSPORTS:
-        raise ConfigError(f"transport: expected 'memory' or 'zenoh', got {transport!r}")
-    overrides = (overrides,) if isinstance(overrides, str) else tuple(overrides)
-    source, loaded = _load(system, overrides)
+    problems, given = _argument_problems(system, transport, out, overrides, wait, timeout)
+    if problems:  # the system's own problems too, in the same error, as cosim run lists them
+        if isinstance(system, str | os.PathLike | Mapping):
+            try:
+                _load(system, given)
+            except ConfigError as exc:
+                problems += [f"{exc.source}: {p}" if exc.source else p for p in exc.problems]
+        raise ConfigError(problems)
+    source, loaded = _load(system, given)
     if out is None:
         with tempfile.TemporaryDirectory(prefix="cosim-") as tmp:
             return _run(loaded, Path(tmp), transport, source, wait, timeout, keep=False)
     return _run(loaded, Path(out), transport, source, wait, timeout, keep=True)
+
+
+def _argument_problems(system: object, transport: object, out: object, overrides: object, wait: object,
+                       timeout: object) -> tuple[list[str], tuple[str, ...]]:
+    """What is wrong with the arguments of :func:`simulate`, each naming the argument and what it takes, and
+    the overrides as a tuple (empty where they are wrong: the system is then read without them)."""
+    problems = []
+    if not isinstance(system, str | os.PathLike | Mapping):
+        problems.append(f"system: expected a path to a system file or a dict, got {_kind(system)}")
+    if not (isinstance(transport, str) and transport in _TRANSPORTS):
+        problems.append(f"transport: expected 'memory' or 'zenoh', got {transport!r}")
+    if out is not None and not isinstance(out, str | os.PathLike):
+        problems.append(f"out: expected the path of a directory (str or os.PathLike) or None, got {_kind(out)}")
+    given: tuple[str, ...] = ()
+    if isinstance(overrides, str):
+        given = (overrides,)
+    elif isinstance(overrides, Sequence) and not isinstance(overrides, bytes | bytearray):
+        wrong = [f"overrides[{i}]: expected a 'TABLE.KEY=VALUE' string, got {_kind(item)}"
+                 for i, item in enumerate(overrides) if not isinstance(item, str)]
+        problems += wrong
+        given = () if wrong else tuple(overrides)
+    else:
+        problems.append("overrides: expected a 'TABLE.KEY=VALUE' string or a list of them, e.g. "
+                        f"['run.t_end=30'], got {_kind(overrides)}")
+    for name, value, positive in (("wait", wait, False), ("timeout", timeout, True)):
+        if not _seconds(value, positive):
+            problems.append(f"{name}: expected a finite number of seconds {'> 0' if positive else '>= 0'}, got "
+                            f"{_kind(value)}")
+    return problems, given
+
+
+def _seconds(value: object, positive: bool) -> bool:
+    """Whether ``value`` is a finite number of seconds (not a boolean), > 0 where ``positive``, else >= 0."""
+    if not isinstance(value, numbers.Real) or isinstance(value, bool) or not math.isfinite(seconds := float(value)):
+        return False
+    return seconds > 0 if positive else seconds >= 0
+
+
+def _kind(value: object) -> str:
+    """A wrong value as a problem shows it: itself when short (numbers, strings, bytes), else its type."""
+    text = repr(value)
+    return text if isinstance(value, numbers.Number | str | bytes) and len(text) <= 40 else \
+        f"a {type(value).__name__}"
 
 
 def _load(system: Any, overrides: tuple[str, ...]) -> tuple[str | None, Any]:

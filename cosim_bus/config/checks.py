@@ -6,7 +6,10 @@ import math
 
 from .schema import SystemConfig
 
-__all__ = ["cross_check"]
+__all__ = ["cross_check", "MAX_STEPS"]
+
+#: The most macro steps a run may have (t_end / dt; also output_interval / dt): 1e9.
+MAX_STEPS = 1e9
 
 
 def cross_check(config: SystemConfig) -> list[str]:
@@ -60,6 +63,7 @@ def cross_check(config: SystemConfig) -> list[str]:
         problems.append("no [[boundary]] variable: declare at least one, with a [[constraint]] for it")
     problems += _check_junctions(config)
     run = config.run
+    steps = run.t_end / run.dt  # infinite where the quotient overflows (t_end = 1e300, dt = 1e-300)
     if not run.adaptive:
         for key in ("dt_min", "dt_max"):
             if getattr(run, key) is not None:
@@ -69,9 +73,12 @@ def cross_check(config: SystemConfig) -> list[str]:
             problems.append("run.estimator: \"doubling\" redoes every step as two half steps, which only error "
                             "control does; give run.rtol and/or run.atol, or remove it (a fixed step reports the "
                             "free defect estimate)")
-        if run.output_interval is not None:
+        if run.output_interval is not None and steps <= MAX_STEPS:  # else the grid itself is refused, below
             ratio = run.output_interval / run.dt
-            if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio) or round(ratio) < 1:
+            if not math.isfinite(ratio):  # the quotient overflows: an interval beyond any t_end of dt's
+                problems.append(f"run.output_interval: {run.output_interval:g} s is too many steps of run.dt = "
+                                f"{run.dt:g} s to count; give a longer dt")
+            elif abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio) or round(ratio) < 1:
                 problems.append(f"run.output_interval: {run.output_interval:g} s is not a whole number of steps of "
                                 f"run.dt = {run.dt:g} s; give a multiple of dt (e.g. "
                                 f"{max(1, round(ratio)) * run.dt:g}), or run.rtol / run.atol, under which the "
@@ -81,9 +88,9 @@ def cross_check(config: SystemConfig) -> list[str]:
             problems.append(f"run.dt_min: {run.dt_min:g} is larger than run.dt_max = {run.dt_max:g}")
         if run.dt_min is not None and run.dt_min > run.dt:
             problems.append(f"run.dt_min: {run.dt_min:g} is larger than the first step run.dt = {run.dt:g}")
-    steps = config.run.t_end / config.run.dt
-    if not math.isfinite(steps) or steps > 1e9:
-        problems.append("run.t_end / run.dt: more than 1e9 steps; increase dt or shorten t_end")
+    if not steps <= MAX_STEPS:
+        problems.append(f"run.t_end / run.dt: {run.t_end:g} s / {run.dt:g} s is more than 1e9 steps; "
+                        "increase dt or shorten t_end")
     return problems
 
 

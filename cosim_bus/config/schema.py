@@ -1,5 +1,9 @@
 """The schema of a system file: one pydantic model per table, validated once at the edge.
 
+The tables are strict: a value has the type its key names, as TOML writes it (``dt = "0.1"`` is a string, not
+a number; ``n = true`` a boolean, not an integer), and only an integer may stand for a float (``t_end = 10``).
+``--set`` values are TOML too (``--set run.dt=0.1`` is a number).
+
 The bounds of what a file may hold (:data:`MAX_FILE_BYTES`, :data:`MAX_DEPTH`, :data:`MAX_PARAMETER_VALUES`)
 are stated here, where the fields that describe them are; :mod:`.reading` and :mod:`.values` enforce them.
 """
@@ -9,7 +13,8 @@ from __future__ import annotations
 import math
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic_core import PydanticCustomError
 
 from ..protocol.codec import MAX_MESSAGE_BYTES
 
@@ -44,7 +49,8 @@ Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 
 
 class _Table(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+    # strict: a TOML value keeps its type (a string is not a number, a boolean not an integer)
+    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True, strict=True)
 
 
 class RunSettings(_Table):
@@ -153,7 +159,7 @@ class SubsystemSpec(_Table):
         "against the subsystem's own description before step 0")
 
     def links(self) -> dict[str, InputLink]:
-        return {k: (InputLink(**{"from": v}) if isinstance(v, str) else v) for k, v in self.inputs.items()}
+        return {k: (InputLink.model_validate({"from": v}) if isinstance(v, str) else v) for k, v in self.inputs.items()}
 
 
 class BoundarySpec(_Table):
@@ -193,6 +199,14 @@ class BondSpec(_Table):
     initial: Finite | None = Field(
         None, description="initial value of this element's summed input when it becomes a boundary variable "
         "(vector conflict)")
+
+    @field_validator("sign", mode="before")
+    @classmethod
+    def _integer_sign(cls, value: Any) -> Any:
+        """A literal matches by equality, which ``true`` and ``1.0`` pass: the sign is the integer 1 or -1."""
+        if type(value) is not int:
+            raise PydanticCustomError("int_type", "expected the integer 1 or -1")
+        return value
 
 
 class JunctionSpec(_Table):

@@ -40,7 +40,9 @@ def output_orders(md: ModelDescription) -> dict[str, tuple[int, str]]:
     """``{output: (order, how)}`` of a Co-Simulation FMU: how is "value", "output derivatives", "probing",
     or why a higher structural order is not available."""
     cs = md.co_simulation
-    assert cs is not None
+    if cs is None:
+        raise ValueError(f"{md.model_name or 'the FMU'} has no <CoSimulation> element; use cosim_bus.fmi:FMU for "
+                         "Model Exchange")
     out: dict[str, tuple[int, str]] = {}
     for y in md.outputs:
         q = 0

@@ -63,7 +63,9 @@ def inspect_fmu(path: Path, name: str | None = None) -> tuple[str, list[str]]:
     if md.co_simulation:
         kinds.append(f"Co-Simulation ({md.co_simulation.model_identifier})")
     kind = " and ".join(kinds) or "neither Model Exchange nor Co-Simulation"
-    me = md.model_exchange is not None and binary_name(md, "ModelExchange") in names
+    # the interface a run would use (fmu_class): Model Exchange where it has its binary, else Co-Simulation;
+    # an FMU with no binary for this platform is told as what it is (the problems say why it is refused)
+    me = md.model_exchange is not None and (binary_name(md, "ModelExchange") in names or md.co_simulation is None)
     parameters = [_start_text(v) for v in md.variables if v.causality == "parameter"]
     lines = [f"{path.name}: {md.model_name or '?'}, FMI {md.fmi_version} {kind}; binaries: "
              f"{', '.join(platforms) or 'none'}" + (f"; made by {md.generation_tool}" if md.generation_tool else ""),

@@ -10,9 +10,10 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
+import numbers
 import os
 import traceback
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -477,12 +478,13 @@ class SubsystemService:
         def f(theta: np.ndarray) -> np.ndarray:
             rows = (center + theta @ axes).tolist()
             try:
-                return np.array([[float(got[o]) for o in outputs] for got in (top(dict(zip(names, r))) for r in rows)])
+                return np.array([[_number(got[o], "top()", o) for o in outputs]
+                                 for got in (top(dict(zip(names, r))) for r in rows)])
             except (KeyError, TypeError):
                 for r in rows:  # again, slowly, to name what is missing (top is pure, contract rule 5)
                     got = top(dict(zip(names, r)))
                     for o in outputs:
-                        float(_lookup(got, o, "top()"))
+                        _number(_lookup(got, o, "top()"), "top()", o)
                 raise
 
         try:
@@ -516,7 +518,11 @@ class SubsystemService:
         got = self._sub.derivatives()
         rows = []
         for name, q in zip(self._outputs, self._orders):
-            vals = [float(v) for v in _lookup(got, name, "derivatives()")]
+            given = _lookup(got, name, "derivatives()")
+            if isinstance(given, str | bytes) or not isinstance(given, Iterable):
+                raise _Refused("bad_values", f"derivatives() returned {_shown(given)} for output {name!r}; it must "
+                                             f"give a list of {q} numbers, y..y^({q - 1}) (contract rule 4)")
+            vals = [_number(v, "derivatives()", name, k) for k, v in enumerate(given)]
             if len(vals) != q:
                 raise _Refused("bad_values", f"derivatives() gave {len(vals)} values for output {name!r} "
                                              f"of relative order {q}; it must give y..y^({q - 1})")
@@ -528,14 +534,14 @@ class SubsystemService:
         top = []
         for u in points:
             got = sub.top(u)
-            top.append([float(_lookup(got, name, "top()")) for name in self._outputs])
+            top.append([_number(_lookup(got, name, "top()"), "top()", name) for name in self._outputs])
         jac: list[list[list[float]]] = []
         if jacobian and self.has_jacobian:
             for u in points:
                 got_j = sub.top_jacobian(u)
                 # an input missing from an output's row means the derivative is zero
-                jac.append([[float(_lookup(got_j, o, "top_jacobian()").get(i, 0.0)) for i in self._inputs]
-                            for o in self._outputs])
+                jac.append([[_number(_lookup(got_j, o, "top_jacobian()").get(i, 0.0), "top_jacobian()", o, i)
+                             for i in self._inputs] for o in self._outputs])
         return top, jac
 
 
@@ -551,6 +557,26 @@ def _read_checkpoint(path: Path) -> Checkpoint:
     if not isinstance(saved, Checkpoint):
         raise _Refused("no_checkpoint", f"{path} holds a {saved.kind!r} message, not a checkpoint")
     return saved
+
+
+def _number(value: Any, method: str, output: str, index: int | str | None = None) -> float:
+    """A value the supplier's ``method`` returned for ``output`` (its ``index``-th derivative, or its derivative
+    by input ``index``), as a float: an int, a float or a numpy number; a string, a boolean or anything else
+    is refused naming the method and the output (contract rule 7), never converted."""
+    if type(value) is float:  # the common case, first
+        return value
+    if (isinstance(value, numbers.Real) and not isinstance(value, bool)) or (
+            isinstance(value, np.ndarray) and value.ndim == 0 and value.dtype.kind in "iuf"):
+        return float(value)
+    at = "" if index is None else f" at index {index}" if isinstance(index, int) else f", by input {index!r}"
+    raise _Refused("bad_values", f"{method} returned {_shown(value)} for output {output!r}{at}; the values must be "
+                                 "numbers (int or float), not strings or booleans (contract rule 7)")
+
+
+def _shown(value: Any) -> str:
+    """A value as a refusal shows it: its repr (shortened) and its type."""
+    text = repr(value)
+    return f"{text if len(text) <= 40 else text[:37] + '...'} (a {type(value).__name__})"
 
 
 def _lookup(values: Mapping[str, Any], key: str, where: str) -> Any:

@@ -113,7 +113,7 @@ FILE_ERRORS = {
     "eps0 infinite": (_set("coordinator.eps0", math.inf), "coordinator.eps0", "finite number"),
     "n zero": (_set("coordinator.n", 0), "coordinator.n", "greater than or equal to 1"),
     "n negative": (_set("coordinator.n", -3), "coordinator.n", "greater than or equal to 1"),
-    "n fractional": (_set("coordinator.n", 1.5), "coordinator.n", "fractional part"),
+    "n fractional": (_set("coordinator.n", 1.5), "coordinator.n", "valid integer (got 1.5)"),
     "lambda a string": (_set("coordinator.lambda", "fast"), "coordinator.lambda", "valid number"),
     "unknown jacobian mode": (_set("coordinator.jacobian", "exact"), "coordinator.jacobian",
                               "'auto' or 'fd'"),

@@ -45,7 +45,7 @@ def test_field_and_cross_table_problems_together():
     assert problems == [
         "--set 'nonsense': expected TABLE.KEY=VALUE, e.g. --set run.t_end=100",
         "--set subsystem.D.parameters.x: no [[subsystem]] named 'D' (have: A, B)",
-        "coordinator.lambda: input should be a valid number, unable to parse string as a number (got 'fast')",
+        "coordinator.lambda: input should be a valid number (got 'fast')",  # a string is not a number
         "subsystem.A.colour: unknown key; allowed here: " + problems[3].split("allowed here: ")[1],
         "boundary.z.initial: expected a number or 'consistent' (got 'one')",
         "subsystem.A.inputs.u: no boundary variable named 'zz' (have: z); name a [[boundary]] or an output as "
@@ -62,8 +62,7 @@ def test_a_problem_that_follows_from_another_is_listed_once():
     problems = _problems(raw)
     assert len(problems) == 3, problems
     assert problems[0] == "run.dt: input should be greater than 0 (got -0.1)"
-    assert problems[1] == "subsystem.B.inputs.u.gain: input should be a valid number, unable to parse string as " \
-                          "a number (got 'x')"
+    assert problems[1] == "subsystem.B.inputs.u.gain: input should be a valid number (got 'x')"
     assert problems[2].startswith("boundary.z z.name: string should match pattern")
 
 
