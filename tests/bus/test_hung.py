@@ -18,7 +18,7 @@ import pytest
 from cosim_bus.runtime.results import read_results
 
 from .conftest import COSIM, ROOT, Processes, cosim
-from .test_faults import B, SYSTEM, wait_rows
+from .test_faults import SYSTEM, B, wait_rows
 
 CKPT_A = "tests/bus/slow.py:CheckpointedSlowA"
 SETTINGS = ["--set", "run.t_end=12", "--set", "subsystem.A.parameters.delay=0.01", "--set", "coordinator.zquery=exact"]
