@@ -36,6 +36,7 @@ from ..protocol import (
     DescribeReply,
     DescribeRequest,
     ErrorReply,
+    RestoreRequest,
     decode,
     encode,
 )
@@ -48,6 +49,7 @@ from .exchange import Exchange, FaultPolicy
 from .junctions import column_units
 from .plan import Plan, compile_plan
 from .results import ResultsWriter, RunSummary, write_summary
+from .resume import write_checkpoint
 from .stepper import Stepper
 from .zquery import box_problems
 
@@ -105,6 +107,8 @@ class Coordinator:
         self.estimator = "defect"  # how the steps' error is estimated (after the handshake)
         self.repeat = True  # every subsystem can redo a step from its checkpoint
         self.steps = StepLog()
+        #: where the state after every step kept is written, for a run that resumes (None: nowhere)
+        self.checkpoint: Path | None = None
 
     def _units(self) -> dict[str, str]:
         """The unit of each results column that has one (``junctions.column_units``): boundary variables from the
@@ -160,6 +164,25 @@ class Coordinator:
     @transport.setter
     def transport(self, transport: Transport) -> None:
         self.exchange.transport = transport
+
+    def _checkpoint(self, between: dict[str, Any], steps: int, rows: int, stats: _Stats, log: StepLog,
+                    kept: _Kept) -> None:
+        """The coordinator's state after ``steps`` steps, for a run that resumes (:mod:`.resume`)."""
+        assert self.checkpoint is not None
+        write_checkpoint(self.checkpoint, {
+            "run_id": self.run_id, "system": dict(self.config.dump), "steps": steps, "rows": rows, **between,
+            "stats": dict(vars(stats)), "log": dict(vars(log)), "kept": (kept.steps, kept.t),
+            "round_trips": self.exchange.round_trips, "interruptions": list(self.exchange.interruptions)})
+
+    def _resumed(self, saved: Mapping[str, Any], loop: Stepper, stats: _Stats, log: StepLog, kept: _Kept) -> int:
+        """Take the state of a checkpoint (:meth:`_checkpoint`); the step to go on from."""
+        loop.load_state_between_steps(dict(saved))
+        vars(stats).update(saved["stats"])
+        vars(log).update(saved["log"])
+        kept.steps, kept.t = saved["kept"]
+        self.exchange.round_trips = saved["round_trips"]
+        self.exchange.interruptions[:0] = saved["interruptions"]
+        return int(saved["steps"])
 
     def columns(self) -> list[str]:
         """The header of results.csv (after the handshake): the plan's, and ``dt`` where the step varies."""
@@ -257,9 +280,35 @@ class Coordinator:
         return z0
 
     # -- the loop ------------------------------------------------------------------------------------
-    def run(self, out_dir: Path, progress: Progress | None = None, monitor: Monitor | None = None
-            ) -> RunSummary:
+    def restore(self, state: int) -> None:
+        """Every subsystem back to ``state`` (steps completed) from its own checkpoint, for a resumed run.
+
+        Raises
+        ------
+        ConfigError
+            Naming each subsystem that cannot restore that state.
+        """
+        raw = self.exchange.raw("restore", {n: encode(RestoreRequest(run_id=self.run_id, state=state))
+                                            for n in self.descriptions})
+        problems = []
+        for name, data in raw.items():
+            try:
+                msg = decode(data)
+            except ProtocolError as exc:
+                problems.append(f"subsystem.{name}: its restore reply is unreadable: {exc}")
+                continue
+            if isinstance(msg, ErrorReply):
+                problems.append(f"subsystem.{name}: cannot restore the state after step {state}: {msg.message}")
+        if problems:
+            raise ConfigError(problems)
+
+    def run(self, out_dir: Path, progress: Progress | None = None, monitor: Monitor | None = None,
+            resume: Mapping[str, Any] | None = None) -> RunSummary:
         """Run the whole time grid, writing ``results.csv`` row by row and ``summary.json`` at the end.
+
+        With ``resume`` (a coordinator's checkpoint, :mod:`.resume`; the subsystems restored to its step by
+        :meth:`restore`) the run goes on from there, its earlier rows kept. With :attr:`checkpoint` set, the
+        state after every step kept is written there.
 
         Numerical and subsystem failures end the run with status ``diverged`` or ``failed``; they are
         reported in the summary, not raised. ``ConfigError`` from the handshake is raised.
@@ -267,7 +316,8 @@ class Coordinator:
         t_start = time.perf_counter()
         plan = self.plan or self.handshake()
         out_dir.mkdir(parents=True, exist_ok=True)
-        writer = ResultsWriter(out_dir / "results.csv", self.columns())
+        writer = ResultsWriter(out_dir / "results.csv", self.columns(),
+                               keep=resume["rows"] if resume is not None else None)
         stats = _Stats(self.config.run.t_end / 2.0)
         cfg = self.config.run
         N = cfg.steps
@@ -306,17 +356,21 @@ class Coordinator:
                 kept.steps += 1
             kept.t = row[0]
 
+        first = 0  # the first step this run takes (a resumed run: the step its checkpoint was taken after)
         try:
             loop = Stepper(self, plan, coupling)
-            emit(loop.start(z))
+            if resume is None:
+                emit(loop.start(z))
+            else:
+                first = self._resumed(resume, loop, stats, log, kept)
             if cfg.adaptive:
                 N = 0
                 k = ErrorControl(self, loop, emit, log, self.estimator, self.repeat, progress).drive()
             else:
-                if N:
-                    loop.begin(0)
+                if first < N:
+                    loop.begin(first)
                 every = cfg.every
-                for step in range(N):
+                for step in range(first, N):
                     off = not loop.on_surface(cfg.tol)  # (the reaching phase: as error control does)
                     degree = coupling.degree()
                     result = loop.step(step)
@@ -324,17 +378,22 @@ class Coordinator:
                     if off or loop.last_saturated:
                         predicted[: len(plan.boundary)] = found[: len(plan.boundary)]
                     row = loop.accept(step, result)
+                    between = loop.state_between_steps() if self.checkpoint is not None else None
                     try:
                         if step + 1 < N:
                             loop.begin(step + 1)  # the subsystems work on the next step ...
                     finally:  # ... while this one is written down (and it is, even if the sending failed)
                         emit(row, (step + 1) % every == 0 or step + 1 == N)
                         log.kept(_information(predicted, found, factor))
+                        if between is not None:
+                            self._checkpoint(between, step + 1, writer.rows, stats, log, kept)
                         if progress is not None:
                             progress(step + 1, N)
                 k = N
             message = f"completed {k} steps" + (f" of {log.smallest():.3g} to {log.largest():.3g} s under error "
                                                 "control" if cfg.adaptive else "")
+            if first:
+                message += f" (resumed after step {first}, from the coordinator's checkpoint)"
             if log.rejected:
                 message += f" ({log.rejected} redone shorter)"
             if log.over:

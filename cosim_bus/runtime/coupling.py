@@ -112,6 +112,17 @@ class Coupling:
             first = dataclasses.replace(first, attempt=attempt, repeatable=True, sources=True)
         return first
 
+    #: what the form keeps between two steps
+    STATE = ("history", "times", "frac", "passes", "defects", "max_defect", "unconverged", "startup_passes")
+
+    def state_between_steps(self) -> dict[str, Any]:
+        """The form's state between two steps (for a coordinator that resumes)."""
+        return {name: getattr(self, name) for name in self.STATE}
+
+    def load_state_between_steps(self, saved: dict[str, Any]) -> None:
+        for name in self.STATE:
+            setattr(self, name, saved[name])
+
     def save(self) -> tuple[Any, ...]:
         """What :meth:`load` restores: the history and the defects, as they are before a step."""
         return self.history, self.times, list(self.defects), self.max_defect

@@ -36,17 +36,38 @@ class ResultsWriter:
         rows before it are kept.
     """
 
-    def __init__(self, path: Path, columns: Sequence[str]) -> None:
+    def __init__(self, path: Path, columns: Sequence[str], keep: int | None = None) -> None:
         self.path = path
         self.columns = list(columns)
         self.rows = 0
         self.last_t = 0.0  # the time of the last row written
         self.size = 0  # bytes of whole rows (and the header) in the file
+        header = (",".join(self.columns) + "\n").encode()
+        self._fd: int | None
+        if keep is not None:  # a resumed run: the file's header and first ``keep`` rows stay, the rest goes
+            self._fd = self._reopen(header, keep)
+            return
         try:
-            self._fd: int | None = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+            self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
         except OSError as exc:
             raise ResultsError(f"cannot create {path}: {exc.strerror or exc}") from None
-        self._put((",".join(self.columns) + "\n").encode(), "its header")
+        self._put(header, "its header")
+
+    def _reopen(self, header: bytes, keep: int) -> int:
+        try:
+            data = self.path.read_bytes()
+        except OSError as exc:
+            raise ResultsError(f"cannot read {self.path} to resume it: {exc.strerror or exc}") from None
+        lines = data.split(b"\n")
+        if not data.startswith(header) or len(lines) < keep + 2:
+            raise ResultsError(f"{self.path} does not hold the header and the {keep} rows of the run to resume")
+        self.size = sum(len(line) + 1 for line in lines[: keep + 1])
+        self.rows = keep
+        self.last_t = float(lines[keep].split(b",")[0]) if keep else 0.0
+        fd = os.open(self.path, os.O_WRONLY)
+        os.ftruncate(fd, self.size)
+        os.lseek(fd, self.size, os.SEEK_SET)
+        return fd
 
     def _put(self, data: bytes, what: str) -> None:
         assert self._fd is not None

@@ -237,6 +237,23 @@ class Stepper:
         ps = self.coupling.begin(k, self.z, self.y, self.h / self.dt, attempt=attempt, repeatable=repeatable)
         self.sent = self.send(k, self.z, self.y, ps)
 
+    #: what :meth:`state` keeps of the stepper between two steps (for a coordinator that resumes)
+    STATE = ("z", "y", "s", "g", "d", "T", "state", "last_saturated", "history", "k", "t", "h", "t_next")
+
+    def state_between_steps(self) -> dict[str, Any]:
+        """The state between two steps, the coupling form's and the windows' included: what a resumed run
+        continues from (:meth:`load_state_between_steps`)."""
+        assert self.coupling is not None
+        return {"stepper": {name: getattr(self, name) for name in self.STATE},
+                "coupling": self.coupling.state_between_steps(), "windows": self.win.state_between_steps()}
+
+    def load_state_between_steps(self, saved: dict[str, Any]) -> None:
+        assert self.coupling is not None
+        for name in self.STATE:
+            setattr(self, name, saved["stepper"][name])
+        self.coupling.load_state_between_steps(saved["coupling"])
+        self.win.load_state_between_steps(saved["windows"])
+
     def snapshot(self) -> tuple[Any, ...]:
         """The accepted state, for :meth:`restore` (with the coupling form's history): a step taken back."""
         assert self.coupling is not None

@@ -225,6 +225,18 @@ class Windows:
         self.scalar_last: list[tuple[slice, list[float], list[float]]] = []  # T and dT/dz at the last trial z
         self.scalar_grad: list[tuple[slice, list[float], list[float]]] = []  # ... at the last one with dT/dz
 
+    #: what the windows keep between two steps
+    STATE = ("windows", "degree", "cap", "narrowed", "recent_dz", "recent_dy", "y_pred", "wy_first", "fallbacks",
+             "scalar_last", "scalar_grad")
+
+    def state_between_steps(self) -> dict[str, Any]:
+        """The windows' state between two steps (for a coordinator that resumes)."""
+        return {name: getattr(self, name) for name in self.STATE}
+
+    def load_state_between_steps(self, saved: dict[str, Any]) -> None:
+        for name in self.STATE:
+            setattr(self, name, saved[name])
+
     # widths -----------------------------------------------------------------------------------------
     def halfwidths(self, z: FloatArray) -> FloatArray:
         """Half-width of the window per boundary variable: the reachable n*eps0, or less after calm steps."""
