@@ -5,11 +5,13 @@ to zero with discrete-time sliding-mode control, using only the subsystems' outp
 derivatives and the highest derivative at trial values of z (Gu & Asada, 2004).
 
 This module stays light: importing ``cosim_bus`` (or ``cosim_bus.numerics``) loads neither zenoh nor
-pydantic nor msgpack.
+pydantic nor msgpack, and the package root itself only the exception tree: the other public names are
+imported where they are first used.
 """
 
+from typing import TYPE_CHECKING, Any
+
 from ._version import __version__
-from .api import Result, simulate
 from .errors import (
     ConfigError,
     CosimError,
@@ -21,7 +23,11 @@ from .errors import (
     SubsystemUnavailable,
     TransportError,
 )
-from .subsystem import Description, Input, Inputs, Output, Subsystem
+
+if TYPE_CHECKING:
+    from .api import Result, simulate
+    from .protocol.messages import PROTOCOL_VERSION
+    from .subsystem import Description, Input, Inputs, Output, Subsystem
 
 __all__ = [
     "PROTOCOL_VERSION",
@@ -45,10 +51,21 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> int:
-    # PROTOCOL_VERSION lives with the wire messages (pydantic), which importing the package does not load
-    if name == "PROTOCOL_VERSION":
-        from .protocol.messages import PROTOCOL_VERSION
+#: the public names imported on first use, by the module that holds them: the command line (``cosim --help``)
+#: and a service import the package without the API, and PROTOCOL_VERSION lives with the wire messages (pydantic)
+_LAZY = {"Result": "api", "simulate": "api", "PROTOCOL_VERSION": "protocol.messages", "Description": "subsystem",
+         "Input": "subsystem", "Inputs": "subsystem", "Output": "subsystem", "Subsystem": "subsystem"}
 
-        return PROTOCOL_VERSION
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+def __getattr__(name: str) -> Any:
+    if name not in _LAZY:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+    globals()[name] = value  # looked up once
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__})

@@ -15,14 +15,16 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
+# what every command needs; the rest is imported by the commands that use it, so that ``cosim --help`` and
+# ``cosim serve`` load no more than their own work takes (a service: neither the system file's models nor plots)
 from ._version import __version__
-from .config import load_system
 from .errors import ConfigError, CosimError, TransportError
-from .runtime.exchange import FaultPolicy
-from .runtime.service import QueryBudget
-from .security import TlsFiles, check_endpoints, open_failure_hint
+
+if TYPE_CHECKING:
+    from .runtime.service import QueryBudget
+    from .security import TlsFiles
 
 __all__ = ["main"]
 
@@ -65,6 +67,8 @@ def _bus(args: argparse.Namespace, mode: str | None = None) -> Any:
 
 
 def _tls(args: argparse.Namespace) -> TlsFiles:
+    from .security import TlsFiles
+
     return TlsFiles(getattr(args, "tls_ca", None), getattr(args, "tls_cert", None), getattr(args, "tls_key", None))
 
 
@@ -85,7 +89,9 @@ def _arg_problems(args: argparse.Namespace) -> list[str]:
             keys.check_segment(run, "run id")
         except ValueError as exc:
             problems.append(f"--run: {exc}")
-    if hasattr(args, "connect"):
+    if hasattr(args, "connect"):  # a command on the bus
+        from .security import check_endpoints
+
         tls = _tls(args)
         problems += tls.problems()
         problems += check_endpoints(args.connect, "--connect", tls, listening=False)
@@ -107,6 +113,8 @@ def _arg_problems(args: argparse.Namespace) -> list[str]:
 
 
 def _budget(args: argparse.Namespace) -> QueryBudget:
+    from .runtime.service import QueryBudget
+
     return QueryBudget(max_queries_per_step=args.max_queries_per_step, max_window=args.max_window)
 
 
@@ -243,6 +251,7 @@ def _coupling_line(summary: Any) -> str:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    from .runtime.exchange import FaultPolicy
     from .runtime.launch import Where
 
     where = Where("memory" if args.transport == "memory" else "embedded", wait=args.wait, timeout=args.timeout,
@@ -255,6 +264,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_coordinate(args: argparse.Namespace) -> int:
+    from .runtime.exchange import FaultPolicy
     from .runtime.launch import Where
 
     where = Where("external", wait=args.wait, timeout=args.timeout, bus=_bus(args), run_id=args.run,
@@ -266,6 +276,7 @@ def cmd_coordinate(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace, where: Any, header: Any) -> int:
     """``cosim run`` and ``cosim coordinate``: the run's lifecycle (:func:`~cosim_bus.runtime.launch.run_system`)
     with what it tells printed, a stop signal turned into the exit code 128 + its number."""
+    from .config import load_system
     from .runtime.launch import Hooks, claim_folder, run_system
     from .runtime.signals import StopSignals
 
@@ -494,6 +505,7 @@ def cmd_fmu(args: argparse.Namespace) -> int:
 def cmd_describe(args: argparse.Namespace) -> int:
     import json
 
+    from .config import load_system
     from .runtime.local import memory_coordinator
     from .runtime.preflight import describe_system, render
 
@@ -513,6 +525,7 @@ def cmd_describe(args: argparse.Namespace) -> int:
 
 
 def cmd_acl(args: argparse.Namespace) -> int:
+    from .config import load_system
     from .security import Identities, access_control, render_json5
 
     system = load_system(args.system)
@@ -719,6 +732,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         problems = _arg_problems(args)
         if problems:
             if getattr(args, "system", None):  # the file's problems too, in the same error
+                from .config import load_system
+
                 try:
                     load_system(args.system, getattr(args, "set", []))
                 except ConfigError as exc:
@@ -731,6 +746,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except TransportError as exc:
         hint = ""
         if hasattr(args, "connect") and str(exc).startswith("cannot open a Zenoh session"):
+            from .security import open_failure_hint
+
             hint = " " + open_failure_hint(_tls(args), [*args.connect, *args.listen], args.mode)
         print(f"cosim: {exc}{hint}", file=sys.stderr)
         return 1

@@ -22,9 +22,8 @@ from collections.abc import Callable, Iterable, Sequence
 from contextlib import ExitStack
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from ..config import SystemFile
 from ..errors import ConfigError, SubsystemUnavailable, TransportError
 from ..transport.zenoh_bus import (
     BatchHost,
@@ -40,12 +39,15 @@ from ..transport.zenoh_bus import (
     send_stop,
     wait_for_subsystems,
 )
-from .coordinator import Coordinator, Progress, new_run_id
 from .exchange import FaultPolicy
 from .loader import load_class
 from .results import RunSummary, write_summary
 from .service import QueryBudget, SubsystemService
 from .signals import StopSignals, die_with_parent, on_stop_signals
+
+if TYPE_CHECKING:  # a service process (serve) loads neither the coordinator nor the system file's models
+    from ..config import SystemFile
+    from .coordinator import Coordinator, Progress
 
 __all__ = ["serve", "coordinate", "run_embedded", "free_port", "DEFAULT_RUN", "Reachability", "router_command",
            "runs_seen", "remove_checkpoints"]
@@ -193,6 +195,8 @@ def coordinate(system: SystemFile, bus: BusOptions, run_id: str, out_dir: Path, 
     ConfigError
         When a subsystem's description does not fit the system file (before step 0).
     """
+    from .coordinator import Coordinator
+
     names = [s.name for s in system.settings.subsystems]
     own = session is None
     session = session if session is not None else open_session(bus, report)
@@ -407,6 +411,8 @@ def run_embedded(system: SystemFile, out_dir: Path, *, wait: float = 30.0, timeo
     serve only while the run is going: once its children have ended, nothing can resume it, and they are
     removed (the folder too, when nothing else is in it), as is whatever an earlier run left there.
     """
+    from .coordinator import new_run_id
+
     for s in system.settings.subsystems:  # fail fast, before any process starts
         load_class(s.source, system.base_dir, field=f"subsystem.{s.name}.source")
     out_dir.mkdir(parents=True, exist_ok=True)

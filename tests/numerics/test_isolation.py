@@ -30,8 +30,8 @@ def test_import_loads_no_transport_or_schema_libraries(module):
 
 
 def test_the_check_itself_can_fail():
-    """The probe reports a heavy import when there is one (here: the protocol package pulls pydantic)."""
-    proc = subprocess.run([sys.executable, "-c", CHECK.format(module="cosim_bus.protocol", heavy=HEAVY)],
+    """The probe reports a heavy import when there is one (here: the codec pulls pydantic and msgpack)."""
+    proc = subprocess.run([sys.executable, "-c", CHECK.format(module="cosim_bus.protocol.codec", heavy=HEAVY)],
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode != 0
     assert "pydantic" in proc.stderr and "msgpack" in proc.stderr
