@@ -273,6 +273,35 @@ def cmd_coordinate(args: argparse.Namespace) -> int:
     return _run(args, where, lambda run_id: f"cosim coordinate {args.system}  (run {run_id!r})")
 
 
+def _checkpoint_to_resume(system: Any, out: Path, args: argparse.Namespace) -> dict[str, Any]:
+    """The coordinator's checkpoint of the run in ``out``, checked against the system given now."""
+    from .errors import ConfigError
+    from .runtime.resume import read_checkpoint
+
+    saved = read_checkpoint(out)
+    now = dict(system.settings.dump)
+    if saved["system"] != now:
+        keys = sorted(_differences(saved["system"], now))
+        raise ConfigError(f"--resume: the system differs from the run in {out}/ ({', '.join(keys[:5])}); give the "
+                          "SYSTEM and --set of that run")
+    run = getattr(args, "run", None)
+    if run is not None and run != saved["run_id"]:
+        raise ConfigError(f"--resume: the run in {out}/ is run {saved['run_id']!r}, not {run!r}; give --run "
+                          f"{saved['run_id']}")
+    return saved
+
+
+def _differences(a: Any, b: Any, at: str = "") -> list[str]:
+    """The keys (TABLE.KEY, entries by name) where two system dumps differ."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        return [d for k in sorted(set(a) | set(b), key=str)
+                for d in _differences(a.get(k), b.get(k), f"{at}.{k}" if at else str(k))]
+    if isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
+        return [d for i, (x, y) in enumerate(zip(a, b))
+                for d in _differences(x, y, f"{at}.{x.get('name', i) if isinstance(x, dict) else i}")]
+    return [] if a == b else [at or "the system"]
+
+
 def _run(args: argparse.Namespace, where: Any, header: Any) -> int:
     """``cosim run`` and ``cosim coordinate``: the run's lifecycle (:func:`~cosim_bus.runtime.launch.run_system`)
     with what it tells printed, a stop signal turned into the exit code 128 + its number."""
@@ -283,17 +312,20 @@ def _run(args: argparse.Namespace, where: Any, header: Any) -> int:
     system = load_system(args.system, args.set)
     chosen = Path(args.out) if args.out else Path("runs") / Path(args.system).stem
     say = (lambda line: None) if args.quiet else print
+    resume = _checkpoint_to_resume(system, chosen, args) if args.resume else None
     # one writer per folder: a given --out another run holds is refused; the default folder moves aside
-    claim = claim_folder(chosen, "--out", elsewhere=not args.out)
+    claim = claim_folder(chosen, "--out", elsewhere=not args.out and resume is None)
     out = claim.path
     if out != chosen:
         print(f"{chosen}/ is being written by another run: this run writes to {out}/")
+    if resume is not None:
+        say(f"resuming the run in {out}/ after step {resume['steps']} (run {resume['run_id']})")
     hooks = Hooks(report=say, started=lambda run_id: say(header(run_id)),
                   ready=lambda co: None if args.quiet else _print_plan(co),
                   progress=_ProgressLine(sys.stderr.isatty() and not args.quiet))
     tracebacks = _SupplierTracebacks(args.verbose)
     with claim, StopSignals() as signals, tracebacks:
-        _, summary = run_system(system, out, where, hooks, source=args.system, claim=claim)
+        _, summary = run_system(system, out, where, hooks, source=args.system, claim=claim, resume=resume)
         summary = signals.note(summary, out)
     if signals.received:
         return _stopped(summary, out, signals.exit_code)
@@ -636,6 +668,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help="seconds to wait for a lost router to come back before the run fails (default 10)")
         p.add_argument("--resume-wait", type=float, default=30.0, metavar="S",
                        help="seconds to wait for a lost subsystem that keeps checkpoints (default 30; 0: fail)")
+        p.add_argument("--resume", action="store_true",
+                       help="go on with the run in --out whose coordinator died (its checkpoint in state/), the "
+                            "services restored to the same step from their own checkpoints; same SYSTEM and --set")
 
     p = sub.add_parser("run", help="run a system: router, one process per subsystem and the coordinator here")
     system_flags(p)

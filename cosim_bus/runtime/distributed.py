@@ -18,7 +18,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from contextlib import ExitStack
 from dataclasses import replace
 from pathlib import Path
@@ -42,6 +42,7 @@ from ..transport.zenoh_bus import (
 from .exchange import FaultPolicy
 from .loader import load_class
 from .results import RunSummary, write_summary
+from .resume import CHECKPOINT
 from .service import QueryBudget, SubsystemService
 from .signals import StopSignals, die_with_parent, on_stop_signals
 
@@ -182,8 +183,13 @@ def coordinate(system: SystemFile, bus: BusOptions, run_id: str, out_dir: Path, 
                stop_services: bool = False, session: Any = None,
                abort: Callable[[], str | None] | None = None,
                on_ready: Callable[[Coordinator], None] | None = None,
-               restart: Callable[[str], None] | None = None) -> tuple[Coordinator, RunSummary]:
+               restart: Callable[[str], None] | None = None,
+               resume: Mapping[str, Any] | None = None) -> tuple[Coordinator, RunSummary]:
     """Run the coordinator (BCC) against services already on the bus.
+
+    Where every subsystem keeps checkpoints and the step is fixed, the coordinator's own state after every
+    step is kept in ``out_dir/state`` (:mod:`.resume`) while the run goes; with ``resume`` (such a checkpoint)
+    the services are restored to its step and the run goes on from there.
 
     Waits up to ``wait`` seconds for every subsystem's liveliness token, handshakes, runs, and (with
     ``stop_services``) tells the services to stop at the end.
@@ -234,14 +240,22 @@ def coordinate(system: SystemFile, bus: BusOptions, run_id: str, out_dir: Path, 
         assert co.plan is not None
         if on_ready is not None:
             on_ready(co)
+        if resume is not None:
+            co.restore(int(resume["steps"]))
+        checkpoint = None
+        if not system.settings.run.adaptive and all(d.capabilities.checkpoints for d in co.descriptions.values()):
+            (out_dir / "state").mkdir(parents=True, exist_ok=True)
+            checkpoint = co.checkpoint = out_dir / "state" / CHECKPOINT
         monitor = RunMonitor(session, run_id, co.columns())
         try:
-            summary = co.run(out_dir, progress, monitor)
+            summary = co.run(out_dir, progress, monitor, resume=resume)
         finally:
             monitor.close()
             if stop_services:
                 send_stop(session, run_id)
             transport.close()
+        if checkpoint is not None:  # the run ended: nothing resumes it
+            checkpoint.unlink(missing_ok=True)
         return co, summary
     finally:
         if claim is not None:
@@ -398,7 +412,8 @@ def _absolute_target(source: str, base_dir: Path) -> str:
 def run_embedded(system: SystemFile, out_dir: Path, *, wait: float = 30.0, timeout: float = 2.0,
                  faults: FaultPolicy | None = None, progress: Progress | None = None, report: Report = _quiet,
                  child_mode: str = "client", group_by_source: bool = False,
-                 on_ready: Callable[[Coordinator], None] | None = None) -> tuple[Coordinator, RunSummary]:
+                 on_ready: Callable[[Coordinator], None] | None = None,
+                 resume: Mapping[str, Any] | None = None) -> tuple[Coordinator, RunSummary]:
     """The one-machine default: the coordinator's session is the router, each subsystem a child process.
 
     Each child runs ``cosim serve TARGET --name NAME --run RUN --connect tcp/127.0.0.1:PORT``; its output
@@ -419,8 +434,9 @@ def run_embedded(system: SystemFile, out_dir: Path, *, wait: float = 30.0, timeo
     logs = out_dir / "logs"
     logs.mkdir(exist_ok=True)
     state = out_dir / "state"
-    remove_checkpoints(state)  # an earlier run's: no run resumes from them
-    run_id = new_run_id()
+    if resume is None:
+        remove_checkpoints(state)  # an earlier run's: no run resumes from them
+    run_id = new_run_id() if resume is None else str(resume["run_id"])  # a resumed run: its services' own
     session, locator = _embedded_router()
     bus = BusOptions(mode="router", listen=(locator,))
     children: list[tuple[str, subprocess.Popen[bytes], Path]] = []
@@ -469,7 +485,7 @@ def run_embedded(system: SystemFile, out_dir: Path, *, wait: float = 30.0, timeo
             return next((_how_it_ended(name, children, " before the run started") for name, proc, _ in children
                          if proc.poll() is not None), None)
 
-        co, summary = coordinate(system, bus, run_id, out_dir, wait=wait, timeout=timeout, faults=faults,
+        co, summary = coordinate(system, bus, run_id, out_dir, wait=wait, timeout=timeout, faults=faults, resume=resume,
                                  progress=progress, report=report, stop_services=True, session=session,
                                  abort=abort, on_ready=on_ready, restart=restart)
         if summary.status != "completed" and summary.subsystem in child_of:

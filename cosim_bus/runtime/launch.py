@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -83,8 +83,8 @@ class Hooks:
 
 
 def run_system(system: SystemFile, out: Path, where: Where = Where(), hooks: Hooks = Hooks(),
-               source: str | None = None, claim: Claim | None = None, argument: str = "out"
-               ) -> tuple[Coordinator | None, RunSummary]:
+               source: str | None = None, claim: Claim | None = None, argument: str = "out",
+               resume: Mapping[str, Any] | None = None) -> tuple[Coordinator | None, RunSummary]:
     """Run ``system`` into the folder ``out``; the coordinator (None if it never started) and the summary.
 
     The folder has one writer at a time: ``claim`` (:func:`~.results.claim_folder`, held by the caller), or
@@ -97,18 +97,22 @@ def run_system(system: SystemFile, out: Path, where: Where = Where(), hooks: Hoo
         The folder is another run's or cannot be written (naming ``argument``), the system does not fit its
         subsystems, or a junction is singular at the initial point; nothing ran. It names ``source`` (the
         system file) when it does not name a file of its own.
+
+    With ``resume`` (the coordinator's checkpoint of the run in ``out``, :func:`~.resume.read_checkpoint`) the
+    run goes on from that checkpoint: its services started again (embedded) or found on the bus, each restored
+    to its step from its own checkpoint.
     """
     own = claim is None
     held = claim_folder(out, argument) if claim is None else claim
     try:
-        return _run_claimed(system, held.path, where, hooks, source)
+        return _run_claimed(system, held.path, where, hooks, source, resume)
     finally:
         if own:
             held.release()
 
 
-def _run_claimed(system: SystemFile, out: Path, where: Where, hooks: Hooks, source: str | None
-                 ) -> tuple[Coordinator | None, RunSummary]:
+def _run_claimed(system: SystemFile, out: Path, where: Where, hooks: Hooks, source: str | None,
+                 resume: Mapping[str, Any] | None = None) -> tuple[Coordinator | None, RunSummary]:
     t0 = time.perf_counter()
     ready: list[Any] = []  # the coordinator, once it has handshaken, and the results.csv it found
 
@@ -126,6 +130,9 @@ def _run_claimed(system: SystemFile, out: Path, where: Where, hooks: Hooks, sour
 
     try:
         if where.transport == "memory":
+            if resume is not None:
+                raise ConfigError("--resume: a run over --transport memory keeps no checkpoints to go on from; "
+                                  "resume a run over Zenoh")
             from .local import memory_coordinator
 
             co = memory_coordinator(system)
@@ -141,12 +148,12 @@ def _run_claimed(system: SystemFile, out: Path, where: Where, hooks: Hooks, sour
 
             return run_embedded(system, out, wait=where.wait, timeout=where.timeout, faults=where.faults,
                                 progress=hooks.progress, group_by_source=where.group_by_source,
-                                report=hooks.report, on_ready=on_ready)
+                                report=hooks.report, on_ready=on_ready, resume=resume)
         from .distributed import coordinate
 
         return coordinate(system, where.bus, where.run_id, out, wait=where.wait, timeout=where.timeout,
                           faults=where.faults, progress=hooks.progress, report=hooks.report,
-                          stop_services=where.stop_services, on_ready=on_ready)
+                          stop_services=where.stop_services, on_ready=on_ready, resume=resume)
     except ConfigError as exc:
         if source is None or exc.source is not None:
             raise
