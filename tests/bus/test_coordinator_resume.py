@@ -14,15 +14,15 @@ from .conftest import COSIM, ROOT, cosim
 from .test_faults import SYSTEM, rows_in
 
 CKPT_A = f"{ROOT / 'tests' / 'bus' / 'slow.py'}:CheckpointedSlowA"
-SETTINGS = ["--set", "run.t_end=20", "--set", "subsystem.A.parameters.delay=0.01", "--set", f"subsystem.A.source={CKPT_A}",
-            "--no-plots"]
+SETTINGS = ["--set", "run.t_end=20", "--set", "subsystem.A.parameters.delay=0.01",
+            "--set", f"subsystem.A.source={CKPT_A}", "--no-plots"]
 
 
 def kill_mid_run(out, rows: int) -> int:
     """``cosim run`` into ``out``, killed with SIGKILL (by its PID, our child) once ``rows`` rows are written;
     its services end with it. Returns the rows it left."""
-    proc = subprocess.Popen(COSIM + ["run", SYSTEM, "--out", str(out), *SETTINGS], cwd=ROOT, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
+    proc = subprocess.Popen(COSIM + ["run", SYSTEM, "--out", str(out), *SETTINGS], cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 60
         while rows_in(out / "results.csv") < rows:
