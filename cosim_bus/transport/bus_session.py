@@ -50,6 +50,10 @@ def zenoh_config(opts: BusOptions) -> zenoh.Config:
         if opts.listen:
             conf.insert_json5("listen/endpoints", json.dumps(list(opts.listen)))
         conf.insert_json5("scouting/multicast/enabled", json.dumps(bool(opts.multicast)))
+        if not opts.multicast and not opts.connect and not opts.config_file:
+            # nothing to scout and nobody to connect to (cosim run's own router): opening the session need not
+            # wait the scouting delay (0.5 s by default) for peers that cannot come
+            conf.insert_json5("scouting/delay", "0")
         # Shared memory gives no gain here and misbehaves under CPU stalls.
         conf.insert_json5("transport/shared_memory/enabled", "false")
         for path, value in opts.extra:
