@@ -20,6 +20,9 @@ from ..transport.base import Phase, Transport
 
 __all__ = ["FaultPolicy", "Exchange"]
 
+#: what :meth:`Exchange.read_reply` returns for a reply from a process not set up for the run (a replacement)
+_FRESH: Any = object()
+
 log = logging.getLogger(__name__)
 
 
@@ -136,7 +139,9 @@ class Exchange:
             self.round_trips += 1
             for name, data in raw.items():
                 msg = self.read_reply(name, data, phase, step)
-                if msg is None:
+                if msg is _FRESH:
+                    silent[name] = "fresh"
+                elif msg is None:
                     silent[name] = "stale"
                 else:
                     replies[name] = msg
@@ -145,6 +150,14 @@ class Exchange:
                 if outage is not None:
                     self._note_interruption(step, phase, "router", time.monotonic() - outage)
                 return replies
+            fresh = [n for n, why in silent.items() if why == "fresh"]
+            if fresh:  # a new process answers as the subsystem (a replacement): set it up, then ask again
+                if all(self._resume(n, phase, step, fresh=True) for n in fresh):
+                    attempt = 0
+                    continue
+                raise SubsystemError(f"subsystem {fresh[0]} answered the {phase} request of step {step} from a "
+                                     "process that was never set up for this run (a replacement?), and it could "
+                                     "not be restored there", subsystem=fresh[0], step=step, code="not_described")
             hung = [n for n, why in silent.items() if why == "timeout"]
             if hung and not self._responsive():
                 # the router itself answers nothing: it (or the network) is hung, not the subsystems
@@ -214,6 +227,8 @@ class Exchange:
             raise SubsystemError(f"subsystem {name} sent an unreadable {phase} reply: {exc}",
                                  subsystem=name, step=step, code="malformed") from exc
         if isinstance(msg, ErrorReply):
+            if msg.code == "not_described" and self._resumable(name, phase, step):
+                return _FRESH  # a process started anew as this subsystem: the coordinator brings it back
             what = "failed on the" if msg.code == "subsystem_exception" else "refused the"
             raise SubsystemError(f"subsystem {name} {what} {phase} request: {msg.message}",
                                  subsystem=name, step=step, code=msg.code)
@@ -230,7 +245,7 @@ class Exchange:
         return bool(desc is not None and desc.capabilities.checkpoints and self.faults.resume > 0 and
                     step is not None and phase in ("step", "top"))
 
-    def _resume(self, name: str, phase: str, step: int | None, hung: bool = False) -> bool:
+    def _resume(self, name: str, phase: str, step: int | None, hung: bool = False, fresh: bool = False) -> bool:
         """Bring back a lost (or, ``hung``, silent) subsystem that keeps checkpoints: wait for it (restart it
         if we started it: a hung process is ended first), describe it again and restore the state the pending
         request expects (``step``: a step request for step k and a z-query at state k both expect state k).
@@ -245,7 +260,8 @@ class Exchange:
             return False
         self._resumed.add((name, state))
         t0 = time.monotonic()
-        how = (f"did not answer within {self._timeout():g} s (hung)" if hung else "was lost")
+        how = (f"did not answer within {self._timeout():g} s (hung)" if hung else
+               "answers from a new process" if fresh else "was lost")
         then = ("ending its process and starting it again" if self.restart is not None else
                 f"waiting up to {self.faults.resume:g} s for a replacement to come back")
         self.report(f"  subsystem {name} {how} at step {step}; it keeps checkpoints, so {then}")
@@ -270,6 +286,7 @@ class Exchange:
             if isinstance(back, ErrorReply):
                 raise SubsystemError(f"subsystem {name} came back but could not restore state {state}: "
                                      f"{back.message}", subsystem=name, step=step, code=back.code)
+            self.transport.trust_last(name)  # the process that went silent never answers this run again
             self.round_trips += 2
             self._note_interruption(step, phase, f"subsystem {name}", time.monotonic() - t0)
             return True

@@ -334,7 +334,7 @@ class SubsystemService:
     def _checkpoint(self, sub: Subsystem, reply: bytes | None) -> None:
         """Keep the state after the last step (and the reply to it) on disk; drop all but the last three."""
         path = self._checkpoint_path(self._run_id, self._state)
-        tmp = path.with_suffix(".tmp")
+        tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")  # this process's own (two may share the folder)
         attempt = self._last_step[2] if self._last_step is not None else 0
         tmp.write_bytes(encode(Checkpoint(run_id=self._run_id, state=self._state, data=sub.save_state(),
                                           reply=reply, attempt=attempt)))

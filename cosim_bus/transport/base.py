@@ -82,6 +82,11 @@ class Transport:
         """Whether the bus answers within ``timeout`` seconds (a hung router does not)."""
         return True
 
+    def trust_last(self, name: str) -> None:
+        """The process that last answered as subsystem ``name`` (a replacement, just restored) is it from now
+        on: a transport that can tell processes apart ignores the others' replies (by default there is
+        nothing to tell apart)."""
+
     def use_batches(self, owner: Mapping[str, str]) -> None:
         """``{subsystem: the first subsystem of its process}``: send their step and top requests in one query
         where the transport can (by default it sends each alone)."""

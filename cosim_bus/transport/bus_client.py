@@ -5,6 +5,7 @@ and no error), and the start-up helpers: :func:`wait_for_subsystems`, :func:`ali
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -16,6 +17,8 @@ from ..errors import ProtocolError, SubsystemError, SubsystemUnavailable, Transp
 from ..protocol import BatchReply, BatchRequest, ErrorReply, decode, keys, pack
 from .base import Phase, Transport
 from .bus_session import linked
+
+log = logging.getLogger(__name__)
 
 __all__ = ["ZenohTransport", "wait_for_subsystems", "alive_subsystems", "send_stop"]
 
@@ -45,6 +48,9 @@ class ZenohTransport(Transport):
         self._queriers: dict[tuple[str, str], Any] = {}
         self._batch_queriers: dict[str, Any] = {}  # first subsystem of a process -> querier of its batch key
         self._owner: dict[str, str] = {}
+        self._source: dict[str, str] = {}  # the process (session id) that last answered as each subsystem
+        self._replaced: dict[str, set[str]] = {}  # processes replaced in this run, by subsystem
+        self._seen: dict[str, set[str]] = {}  # every process that answered as each subsystem
         self.queries = 0  # queries sent (a batch counts one)
         for name in self.names:
             for phase in keys.PHASES:
@@ -148,12 +154,20 @@ class ZenohTransport(Transport):
         for who, handler in pending.items():
             oks: list[bytes] = []
             errors: list[str] = []
+            names = list(who) if isinstance(who, tuple) else [who]
+            replaced = self._replaced.get(names[0], set())
             for reply in handler:
                 if reply.ok is not None:
+                    source = str(reply.replier_id.zid) if reply.replier_id is not None else ""  # its session
+                    if source and source in replaced:  # a process replaced in this run: never heard again
+                        log.warning("ignored a %s reply of subsystem %s from its replaced process %s", phase,
+                                    names[0], source)
+                        continue
                     oks.append(reply.ok.payload.to_bytes())
+                    self._source[names[0]] = source
+                    self._seen.setdefault(names[0], set()).add(source)
                 elif reply.err is not None:
                     errors.append(reply.err.payload.to_string())
-            names = list(who) if isinstance(who, tuple) else [who]
             if len(oks) == 1:
                 if isinstance(who, tuple):
                     got = self._unbatch(oks[0], names)
@@ -175,6 +189,14 @@ class ZenohTransport(Transport):
             raise SubsystemUnavailable(f"{phase} request unanswered: {text}", subsystem=next(iter(missing)),
                                        code=next(iter(missing.values())), missing=missing, replies=out)
         return out
+
+    def trust_last(self, name: str) -> None:
+        """The process that last answered as subsystem ``name`` (its replacement, just described and restored)
+        is it from now on: every other process that answered as it in this run is ignored (a hung process that
+        wakes up after its replacement took over)."""
+        source = self._source.get(name)
+        if source:
+            self._replaced.setdefault(name, set()).update(self._seen.get(name, set()) - {source})
 
     def _unbatch(self, data: bytes, names: Sequence[str]) -> dict[str, bytes]:
         """The replies in a :class:`BatchReply` (an error reply is the error of every subsystem in it)."""

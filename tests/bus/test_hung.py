@@ -122,3 +122,28 @@ def test_a_second_coordinator_on_a_run_in_progress_is_refused_and_the_first_goes
     assert summary["status"] == "completed" and summary["config"]["subsystem"][0]["parameters"]["fct"] == "tan"
     np.testing.assert_allclose(np.array(read_results(out / "results.csv")[1]), uninterrupted, rtol=0, atol=1e-12,
                                equal_nan=True)
+
+
+def test_a_replacement_takes_over_from_a_hung_supplier_on_a_bus_of_others(procs: Processes, router, tmp_path,
+                                                                          uninterrupted):
+    run = "swap"
+    serve_a = ["serve", CKPT_A, "--name", "A", "--run", run, "--mode", "client", "--connect", router,
+               "--state-dir", str(tmp_path / "state")]
+    a = procs.start(serve_a, "A")
+    procs.start(["serve", B, "--name", "B", "--run", run, "--mode", "client", "--connect", router], "B")
+    out = tmp_path / "out"
+    co = procs.start(["coordinate", SYSTEM, "--run", run, "--mode", "client", "--connect", router, "--out", str(out),
+                      "--no-plots", "--stop-services", *SETTINGS], "coordinator")
+    wait_rows(out / "results.csv", 30, co)
+    os.kill(a.pid, signal.SIGSTOP)
+    procs.start(serve_a, "A-again")  # the supplier starts a replacement
+    try:
+        deadline = time.monotonic() + 30
+        while "A is back and restored" not in procs.log("coordinator"):
+            assert co.poll() is None and time.monotonic() < deadline, procs.log("coordinator")
+            time.sleep(0.05)
+    finally:
+        os.kill(a.pid, signal.SIGCONT)  # the old process wakes up after its replacement took over
+    assert co.wait(60) == 0, procs.log("coordinator")
+    np.testing.assert_allclose(np.array(read_results(out / "results.csv")[1]), uninterrupted, rtol=0, atol=1e-12,
+                               equal_nan=True)
