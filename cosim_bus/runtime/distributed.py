@@ -256,6 +256,10 @@ def coordinate(system: SystemFile, bus: BusOptions, run_id: str, out_dir: Path, 
             transport.close()
         if checkpoint is not None:  # the run ended: nothing resumes it
             checkpoint.unlink(missing_ok=True)
+            try:
+                checkpoint.parent.rmdir()  # state/, where nothing else is in it
+            except OSError:
+                pass
         return co, summary
     finally:
         if claim is not None:
