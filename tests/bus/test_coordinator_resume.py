@@ -10,7 +10,7 @@ import signal
 import subprocess
 import time
 
-from .conftest import COSIM, ROOT, cosim
+from .conftest import COSIM, ROOT, Processes, cosim
 from .test_faults import SYSTEM, rows_in
 
 CKPT_A = f"{ROOT / 'tests' / 'bus' / 'slow.py'}:CheckpointedSlowA"
@@ -61,3 +61,27 @@ def test_resuming_a_folder_without_a_checkpoint_or_with_another_system_is_refuse
     other = cosim("run", SYSTEM, "--out", str(out), "--resume", *SETTINGS, "--set", "coordinator.lambda=0.4")
     assert other.returncode == 2, other.stdout + other.stderr
     assert "--resume: the system differs from the run in" in other.stderr and "coordinator.lambda" in other.stderr
+
+
+def test_cosim_coordinate_resumes_against_the_services_still_on_the_bus(procs: Processes, router, tmp_path):
+    run = "cr"
+    procs.start(["serve", CKPT_A, "--name", "A", "--run", run, "--mode", "client", "--connect", router,
+                 "--state-dir", str(tmp_path / "sa")], "A")
+    procs.start(["serve", "services/paper_b.py:SubsystemB", "--name", "B", "--run", run, "--mode", "client",
+                 "--connect", router, "--state-dir", str(tmp_path / "sb")], "B")
+    out = tmp_path / "out"
+    args = ["coordinate", SYSTEM, "--run", run, "--mode", "client", "--connect", router, "--out", str(out), *SETTINGS]
+    first = procs.start(args, "coordinator")
+    deadline = time.monotonic() + 60
+    while rows_in(out / "results.csv") < 60:
+        assert first.poll() is None and time.monotonic() < deadline
+        time.sleep(0.02)
+    os.kill(first.pid, signal.SIGKILL)  # our child, by its pid
+    first.wait(30)
+    again = cosim(*args, "--resume", "--stop-services", "--wait", "30")
+    assert again.returncode == 0, again.stdout + again.stderr
+    assert "resumed after step" in json.loads((out / "summary.json").read_text())["message"]
+    mem = cosim("run", SYSTEM, "--transport", "memory", "--out", str(tmp_path / "mem"), *SETTINGS)
+    assert mem.returncode == 0, mem.stderr
+    assert (out / "results.csv").read_text() == (tmp_path / "mem" / "results.csv").read_text()
+    assert not (out / "state").exists()
