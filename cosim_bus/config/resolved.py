@@ -191,7 +191,7 @@ def _run(config: SystemConfig) -> Run:
     bound = {"extrapolate": config.coordinator.lam / 2, "iterate": config.coordinator.lam}.get(
         config.coordinator.coupling, r.t_end)
     return Run(dt=r.dt, t_end=r.t_end, tol=r.tol, steps=r.steps, rtol=rtol, atol=atol,
-               dt_min=r.dt_min if r.dt_min is not None else r.dt * 1e-6,
+               dt_min=r.dt_min if r.dt_min is not None else r.dt * 1e-10,
                dt_max=r.dt_max if r.dt_max is not None else bound, adaptive=True, estimator=r.estimator or "",
                output_interval=every)
 

@@ -66,7 +66,7 @@ class RunSettings(_Table):
                                   "atol + rtol |value| over the run")
     atol: Positive | None = Field(None, description="absolute tolerance, in the values' units (rtol alone: atol = "
                                   "1e-6; atol alone: rtol = 0)")
-    dt_min: Positive | None = Field(None, description="the smallest step (default dt / 1e6): a step that cannot "
+    dt_min: Positive | None = Field(None, description="the smallest step (default dt / 1e10): a step that cannot "
                                     "meet the tolerance there ends the run as failed")
     dt_max: Positive | None = Field(None, description="the largest step (default: t_end; lambda / 2 for coupling = "
                                     "\"extrapolate\" and lambda for \"iterate\", where longer steps were unstable)")

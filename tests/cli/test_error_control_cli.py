@@ -26,7 +26,7 @@ def test_zenoh_and_memory_take_the_same_steps_to_the_byte(tmp_path):
     assert (tmp_path / "m" / "results.csv").read_bytes() == (tmp_path / "z" / "results.csv").read_bytes()
     lines = memory.stdout.splitlines()
     assert any(line.startswith("  error control to t = 3 s (rtol = 0.001, atol = 0.001; step doubling, steps of "
-                               "1e-07 to 0.25 s, the first 0.1 s)") for line in lines), memory.stdout
+                               "1e-11 to 0.25 s, the first 0.1 s)") for line in lines), memory.stdout
     closing = [line for line in lines if line.startswith("  error control: ")]
     assert len(closing) == 1 and "redone shorter; estimated error of the outputs and boundary variables" in closing[0]
     assert closing == [line for line in zenoh.stdout.splitlines() if line.startswith("  error control: ")]
