@@ -150,6 +150,23 @@ def serve(target: str, name: str | Sequence[str], run_id: str, bus: BusOptions, 
         report(f"cosim serve: {', '.join(names)} = {target} on run {run_id!r} ({bus.describe()}){limits}; "
                "waiting for requests")
         reach = Reachability(session, bus.connect, "cosim serve", report)
+        done = threading.Event()
+        if parent_pid is not None:
+            def orphaned() -> None:
+                # whatever the main thread waits in (a call to a router that went with its parent), a service
+                # whose parent has ended ends within the teardown's bound and a little more
+                while not done.wait(0.5):
+                    if os.getppid() != parent_pid:
+                        if not done.wait(TEARDOWN_S + 5.0):
+                            for service in services:
+                                report(f"cosim serve: {service.name} stopped after {service.served} requests; the "
+                                       f"process that started it (pid {parent_pid}) has ended, and the service "
+                                       f"could not end by itself within {TEARDOWN_S + 5.0:g} s")
+                            sys.stdout.flush()
+                            os._exit(0)
+                        return
+
+            threading.Thread(target=orphaned, name="orphaned", daemon=True).start()
         while not any(host.wait(0.5 / len(hosts)) for host in hosts):
             reach.check()
             if parent_pid is not None and os.getppid() != parent_pid:
@@ -173,6 +190,7 @@ def serve(target: str, name: str | Sequence[str], run_id: str, bus: BusOptions, 
 
         threading.Thread(target=bounded_teardown, name="teardown", daemon=True).start()
     closed.set()
+    done.set()
     stopped()
     return 0
 
