@@ -147,7 +147,6 @@ class ErrorControl:
         self.nz = len(plan.boundary)
         self.names = [f"z.{b}" for b in plan.boundary] + list(plan.outputs)
         self.per_unit = log.of == "outputs"  # an output error per unit step; an input error per step
-        self.on = 1e-6 * self.run.tol  # s this close to 0 at a step's ends: z is on the sliding surface there
         self.t, self.k, self.attempt = 0.0, 0, 0
         self.h = min(self.run.dt, self.run.dt_max, self.run.t_end)
         if not repeat:  # nothing can be taken back: start 1,000 times shorter (the first step is held) and grow
@@ -179,11 +178,8 @@ class ErrorControl:
         run = self.run
         return not run.output_interval or abs(t - self._target()) <= 1e-12 * max(1.0, run.t_end)
 
-    def _on_surface(self) -> bool:
-        return bool(np.all(np.abs(self.loop.s) <= self.on))
-
     def _sliding(self) -> bool:  # at the end of the pass just taken
-        return not self.loop.last_saturated and self._on_surface()
+        return not self.loop.last_saturated and self.loop.on_surface()
 
     # the loop -------------------------------------------------------------------------------------
     def drive(self) -> int:
@@ -214,7 +210,7 @@ class ErrorControl:
         loop, t, k = self.loop, self.t, self.k
         before = loop.snapshot()
         values_before = np.concatenate([loop.z, loop.y])
-        off = not self._on_surface()
+        off = not self.loop.on_surface()
         loop.begin(k, t, h, attempt=self.attempt, repeatable=True, end=end)  # the whole step
         whole = loop.step(k)
         full = np.concatenate([whole.z, loop.y])

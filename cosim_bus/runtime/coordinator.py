@@ -106,7 +106,6 @@ class Coordinator:
         self.summary: RunSummary | None = None  # once the run has ended: what summary.json holds
         self.estimator = "defect"  # how the steps' error is estimated (after the handshake)
         self.repeat = True  # every subsystem can redo a step from its checkpoint
-        self.steps = StepLog()
         #: where the state after every step kept is written, for a run that resumes (None: nowhere)
         self.checkpoint: Path | None = None
 
@@ -333,7 +332,7 @@ class Coordinator:
                                  sources_repeat=not sources_that_cannot_repeat(plan, self.descriptions),
                                  startup=not cfg.adaptive)
         self.coupling = coupling
-        log = self.steps = StepLog(kind_of_estimate(self.estimator, coupling.name))
+        log = StepLog(kind_of_estimate(self.estimator, coupling.name))
         kept = _Kept()
 
         def now() -> int:  # the step in progress

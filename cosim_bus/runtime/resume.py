@@ -8,8 +8,8 @@ coordinator dies (``kill -9``, a crash, a lost machine), ``cosim run SYSTEM --ou
 coordinate ... --resume``) reads it, starts the services again on the same run id and state folder, restores
 each to the same step from its own checkpoint, and goes on: the rows are those of an uninterrupted run.
 
-The file is read by a restricted unpickler: plain values, numpy arrays and the few record types of the run
-state, nothing else (a file planted in a results folder cannot run code through it).
+The file is read by a restricted unpickler: plain values and numpy arrays, nothing else (a file planted in a
+results folder cannot run code through it).
 """
 
 from __future__ import annotations
@@ -33,7 +33,6 @@ _ALLOWED = {
     ("numpy", "ndarray"), ("numpy", "dtype"), ("numpy._core.multiarray", "_reconstruct"),
     ("numpy._core.multiarray", "scalar"), ("numpy.core.multiarray", "_reconstruct"),
     ("numpy.core.multiarray", "scalar"), ("builtins", "slice"), ("builtins", "frozenset"), ("builtins", "set"),
-    ("cosim_bus.numerics.control", "StepRecord"), ("cosim_bus.runtime.zquery", "Window"),
 }
 
 

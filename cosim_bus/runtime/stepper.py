@@ -244,13 +244,18 @@ class Stepper:
         """The state between two steps, the coupling form's and the windows' included: what a resumed run
         continues from (:meth:`load_state_between_steps`)."""
         assert self.coupling is not None
-        return {"stepper": {name: getattr(self, name) for name in self.STATE},
-                "coupling": self.coupling.state_between_steps(), "windows": self.win.state_between_steps()}
+        state = {name: getattr(self, name) for name in self.STATE}
+        # the monitor's records as one array (pickling 200 dataclass instances at every step cost 0.4 ms)
+        state["history"] = np.array([(r.s, r.saturated, r.remnant, r.jacobian) for r in self.history],
+                                    dtype=float).reshape(-1, 4)
+        return {"stepper": state, "coupling": self.coupling.state_between_steps(),
+                "windows": self.win.state_between_steps()}
 
     def load_state_between_steps(self, saved: dict[str, Any]) -> None:
         assert self.coupling is not None
         for name in self.STATE:
             setattr(self, name, saved["stepper"][name])
+        self.history = [StepRecord(*row) for row in np.asarray(saved["stepper"]["history"]).tolist()]
         self.coupling.load_state_between_steps(saved["coupling"])
         self.win.load_state_between_steps(saved["windows"])
 

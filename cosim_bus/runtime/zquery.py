@@ -9,6 +9,7 @@ stores its values. In the window form a reply carries y^(q) over a window of inp
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from collections.abc import Mapping, Sequence
@@ -230,12 +231,17 @@ class Windows:
              "scalar_last", "scalar_grad")
 
     def state_between_steps(self) -> dict[str, Any]:
-        """The windows' state between two steps (for a coordinator that resumes)."""
-        return {name: getattr(self, name) for name in self.STATE}
+        """The windows' state between two steps (for a coordinator that resumes); each window as the tuple of
+        its fields (plain values and arrays: no class of ours in the checkpoint)."""
+        state = {name: getattr(self, name) for name in self.STATE}
+        state["windows"] = {n: tuple(getattr(w, f.name) for f in dataclasses.fields(Window))
+                            for n, w in self.windows.items()}
+        return state
 
     def load_state_between_steps(self, saved: dict[str, Any]) -> None:
         for name in self.STATE:
             setattr(self, name, saved[name])
+        self.windows = {n: Window(*fields) for n, fields in saved["windows"].items()}
 
     # widths -----------------------------------------------------------------------------------------
     def halfwidths(self, z: FloatArray) -> FloatArray:
